@@ -1,0 +1,5 @@
+"""Command-line interface (placeholder, filled in by the foundation issue)."""
+
+
+def main(argv=None) -> int:
+    return 0

@@ -1,0 +1,442 @@
+"""Scenario files: frozen dataclasses, TOML loading, validation and ``--set`` overrides.
+
+A scenario (format version 1) has the tables ``[run]``, ``[bridge]``, ``[road]``,
+``[traffic]``, ``[output]`` and ``[fatigue]``.  Every key, its unit, default and
+range is declared here with :func:`cosim.schema.opt`; :func:`load_scenario`
+checks all of them and the cross-table rules before any long work starts and
+raises :class:`cosim.errors.ConfigError` naming the file, key and value.
+
+Relative paths inside a scenario (``bridge.path``) are relative to the scenario
+file; ``run.output`` is relative to the current working directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cosim.errors import ConfigError
+from cosim.schema import build, dumps_toml, opt, to_plain
+from cosim.vehicles import library
+
+FORMAT_VERSION = 1
+
+ROUGHNESS_CLASSES: dict[str, float] = {
+    "none": 0.0,
+    "very_good": 5.0e-6,
+    "good": 20.0e-6,
+    "average": 80.0e-6,
+    "poor": 320.0e-6,
+}
+"""Road roughness coefficient phi(n0) [m^3/cycle] of the report's classes (Eq. 7)."""
+
+VERIFICATION_MODELS = ("moving_force", "sprung_mass")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``[run]``: what to simulate for how long."""
+
+    name: str = opt("cosim-run", "name of the run (used in titles and the report)")
+    duration: float = opt(60.0, "recorded, coupled simulation time", unit="s", min=0.0, min_open=True)
+    warmup: float = opt(120.0, "traffic-only warm-up before coupling starts", unit="s", min=0.0)
+    dt: float = opt(0.002, "structural time step", unit="s", min=0.0, min_open=True, max=0.1)
+    seed: int = opt(1, "master random seed (every component derives its own generator)", min=0, max=2**63 - 1)
+    output: str = opt("results/cosim-run.h5", "results file (relative to the working directory)")
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """``[bridge]``: the structure and its modes."""
+
+    model: str = opt("prototype", "bridge model", choices=("prototype", "beam", "modal-file"))
+    n_modes: int | None = opt(30, "number of modes kept (or give max_frequency)", min=1, max=2000)
+    max_frequency: float | None = opt(None, "keep all modes below this frequency", unit="Hz", min=0.0, min_open=True)
+    damping_ratio: float = opt(0.02, "modal damping ratio (constant for all modes)", min=0.0, max=0.5)
+    spans: tuple[float, ...] = opt(factory=lambda: (25.0,), doc="beam: span lengths", unit="m", min=0.0, min_open=True)
+    EI: float = opt(4.865e10, "beam: bending stiffness", unit="N m^2", min=0.0, min_open=True)
+    mass_per_length: float = opt(18358.0, "beam: mass per unit length", unit="kg/m", min=0.0, min_open=True)
+    width: float = opt(10.0, "beam: deck width carried by the beam", unit="m", min=0.0, min_open=True)
+    path: str | None = opt(None, "modal-file: HDF5 modal file (relative to the scenario file)")
+
+    def _check(self) -> list[tuple[str, Any, str]]:
+        out: list[tuple[str, Any, str]] = []
+        if self.model == "modal-file" and not self.path:
+            out.append(("path", self.path, 'model = "modal-file" needs path = "FILE.h5"'))
+        if self.model == "beam" and len(self.spans) == 0:
+            out.append(("spans", self.spans, "a beam needs at least one span"))
+        return out
+
+    @property
+    def length(self) -> float:
+        """Length of the bridge along x [m] (prototype: 73.7 m)."""
+        if self.model == "beam":
+            return float(sum(self.spans))
+        return 73.7
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """``[road]``: the road surface and the approach and exit roads."""
+
+    roughness: float | str = opt(
+        "good",
+        'roughness class ("none", "very_good", "good", "average", "poor") or phi(n0)',
+        unit="m^3/cycle",
+    )
+    iri: float | None = opt(None, "international roughness index; gives phi(n0) by Eq. 6a", unit="m/km", min=0.0)
+    age_years: float | None = opt(None, "road age; gives the roughness class by Eq. 7", unit="years", min=0.0)
+    tracks: str = opt("identical", "left and right wheel tracks", choices=("identical", "independent"))
+    approach_length: float = opt(75.0, "road before the bridge", unit="m", min=0.0, min_open=True)
+    exit_length: float | None = opt(None, "road after the bridge (default: approach_length)", unit="m", min=0.0, min_open=True)
+
+    def _check(self) -> list[tuple[str, Any, str]]:
+        out: list[tuple[str, Any, str]] = []
+        if isinstance(self.roughness, str) and self.roughness not in ROUGHNESS_CLASSES:
+            out.append(("roughness", self.roughness, f"must be one of {', '.join(ROUGHNESS_CLASSES)} or a number"))
+        if isinstance(self.roughness, float) and (self.roughness < 0 or not math.isfinite(self.roughness)):
+            out.append(("roughness", self.roughness, "phi(n0) must be a finite number >= 0"))
+        if self.iri is not None and self.age_years is not None:
+            out.append(("iri", self.iri, "give only one of iri and age_years"))
+        return out
+
+    @property
+    def exit(self) -> float:
+        """Length of the exit road [m]."""
+        return self.approach_length if self.exit_length is None else self.exit_length
+
+
+@dataclass(frozen=True)
+class ListedVehicle:
+    """``[[traffic.vehicles]]``: one explicit vehicle (``source = "listed"``)."""
+
+    model: str = opt("moving_force", 'vehicle model: "moving_force", "sprung_mass" or a library class')
+    weight: float | None = opt(None, "weight (moving_force, sprung_mass)", unit="N", min=0.0, min_open=True)
+    speed: float = opt(25.0, "constant speed", unit="m/s", min=0.0, max=80.0)
+    lane: int = opt(0, "lane index, 0 = rightmost", min=0)
+    enter: float = opt(0.0, "time at which the vehicle is at `position`", unit="s", min=0.0)
+    position: float = opt(0.0, "front axle position at t = enter, measured from the bridge start", unit="m")
+    stiffness: float | None = opt(None, "sprung_mass: spring stiffness", unit="N/m", min=0.0, min_open=True)
+    damping: float | None = opt(None, "sprung_mass: damper", unit="N s/m", min=0.0)
+    offset: float = opt(0.0, "lateral offset from the lane centre (positive to the left)", unit="m")
+
+    def _check(self) -> list[tuple[str, Any, str]]:
+        known = VERIFICATION_MODELS + library.available()
+        if self.model not in known:
+            return [("model", self.model, f"unknown vehicle model; known: {', '.join(known)}")]
+        if self.model in VERIFICATION_MODELS and self.weight is None:
+            return [("weight", None, f'model "{self.model}" needs a weight [N]')]
+        return []
+
+
+@dataclass(frozen=True)
+class CATypeConfig:
+    """``[traffic.ca.types.NAME]``: one row of the cellular-automaton type table."""
+
+    cells: int = opt(1, "cells occupied", min=1, max=20)
+    vmax: int = opt(4, "maximum speed", unit="cells/step", min=1, max=20)
+    p: float = opt(0.25, "randomisation (slow-down) probability", min=0.0, max=1.0)
+
+
+def _default_ca_types() -> dict[str, CATypeConfig]:
+    return {
+        "car": CATypeConfig(cells=1, vmax=4, p=0.25),
+        "light_truck": CATypeConfig(cells=2, vmax=4, p=0.25),
+        "heavy_truck": CATypeConfig(cells=3, vmax=3, p=0.25),
+    }
+
+
+@dataclass(frozen=True)
+class CAConfig:
+    """``[traffic.ca]``: the cellular automaton (reference sheet defaults)."""
+
+    cell_length: float = opt(7.5, "cell length", unit="m", min=0.0, min_open=True)
+    p_change: float = opt(0.8, "lane-change probability when incentive and safety hold", min=0.0, max=1.0)
+    lane_change_duration: float = opt(3.0, "lateral motion time of a lane change", unit="s", min=0.0, min_open=True)
+    types: dict[str, CATypeConfig] = opt(factory=_default_ca_types, doc="type table: cells, vmax, p per class")
+
+
+@dataclass(frozen=True)
+class SumoConfig:
+    """``[traffic.sumo]``: SUMO-specific options."""
+
+    lane_change: str = opt(
+        "duration",
+        'continuous lateral motion: "duration" (--lanechange.duration) or "sublane" (--lateral-resolution)',
+        choices=("duration", "sublane"),
+    )
+    lane_change_duration: float = opt(3.0, "duration of a lane change", unit="s", min=0.0, min_open=True, max=20.0)
+    lateral_resolution: float = opt(0.8, "sublane model: lateral resolution", unit="m", min=0.05, max=3.66)
+    car_follow_model: str = opt("Krauss", "SUMO car-following model", choices=("Krauss", "IDM", "EIDM", "ACC"))
+    lead_in: float = opt(300.0, "open road: edge before the approach so traffic develops", unit="m", min=10.0)
+    run_out: float = opt(100.0, "open road: edge after the exit so vehicles leave cleanly", unit="m", min=30.0)
+    extra_args: tuple[str, ...] = opt(factory=tuple, doc="further sumo command-line options")
+
+
+@dataclass(frozen=True)
+class TrafficConfig:
+    """``[traffic]``: where the traffic comes from and how dense it is."""
+
+    source: str = opt("sumo", "traffic source", choices=("sumo", "ca", "listed"))
+    lanes: int = opt(3, "number of lanes, all in +x", min=1, max=6)
+    lane_width: float = opt(3.66, "lane width (lanes centred on the deck)", unit="m", min=2.0, max=6.0)
+    boundary: str = opt("periodic", "periodic ring at fixed density, or open road with inflow", choices=("periodic", "open"))
+    density: float | None = opt(33.0, "periodic: vehicles per km per lane", unit="veh/km/lane", min=0.0, min_open=True)
+    flow: float | None = opt(None, "open: inflow per lane", unit="veh/h/lane", min=0.0, min_open=True, max=3000.0)
+    arrivals: str = opt("uniform", "open: inflow headways", choices=("uniform", "poisson"))
+    composition: dict[str, float] = opt(
+        factory=lambda: {"heavy_truck": 0.2, "light_truck": 0.3, "car": 0.5},
+        doc="share of each vehicle class (sums to 1)",
+    )
+    speed_limit: float = opt(30.0, "speed limit on all edges", unit="m/s", min=1.0, max=80.0)
+    step: float = opt(0.1, "traffic step (SUMO 0.1 s, CA 1.0 s)", unit="s", min=0.0, min_open=True, max=5.0)
+    vehicles: tuple[ListedVehicle, ...] = opt(factory=tuple, doc="listed: explicit vehicles ([[traffic.vehicles]])")
+    sumo: SumoConfig = opt(factory=SumoConfig, doc="SUMO options")
+    ca: CAConfig = opt(factory=CAConfig, doc="cellular-automaton options")
+
+    def _check(self) -> list[tuple[str, Any, str]]:
+        out: list[tuple[str, Any, str]] = []
+        known = library.available()
+        for name, share in self.composition.items():
+            if name not in known:
+                out.append((f"composition.{name}", share, f"unknown vehicle class; known: {', '.join(known)}"))
+            elif not (0.0 <= share <= 1.0):
+                out.append((f"composition.{name}", share, "a share must be between 0 and 1"))
+        total = sum(self.composition.values())
+        if self.source != "listed" and abs(total - 1.0) > 1e-6:
+            out.append(("composition", self.composition, f"shares must sum to 1 (they sum to {total:.6g})"))
+        if self.source != "listed":
+            if self.boundary == "periodic" and self.density is None:
+                out.append(("density", None, 'boundary = "periodic" needs a density [veh/km/lane]'))
+            if self.boundary == "open" and self.flow is None:
+                out.append(("flow", None, 'boundary = "open" needs a flow [veh/h/lane]'))
+            if self.source == "ca" and self.boundary != "periodic":
+                out.append(("boundary", self.boundary, 'the CA runs on a periodic ring: use boundary = "periodic"'))
+            for name in self.composition:
+                if self.source == "ca" and name not in self.ca.types and self.composition[name] > 0:
+                    out.append((f"ca.types.{name}", None, "the CA type table has no row for this class"))
+        if self.source == "listed" and not self.vehicles:
+            out.append(("vehicles", [], 'source = "listed" needs at least one [[traffic.vehicles]]'))
+        for i, v in enumerate(self.vehicles):
+            if v.lane >= self.lanes:
+                out.append((f"vehicles[{i}].lane", v.lane, f"lane must be < lanes = {self.lanes}"))
+        return out
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """``[output]``: what the results file keeps."""
+
+    rate: float = opt(200.0, "sampling rate of stored time histories", unit="Hz", min=0.0, min_open=True)
+    nodes: tuple[int, ...] = opt(factory=lambda: (1077, 1102, 1127), doc="deck nodes with full histories (report numbering)")
+    elements: tuple[int, ...] = opt(factory=lambda: (1062, 1087, 1112), doc="deck elements with full stress histories")
+    points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories", unit="m")
+    trajectories: bool = opt(True, "store vehicle trajectories at the traffic step")
+    figures: bool = opt(True, "write figures next to the results file")
+
+
+@dataclass(frozen=True)
+class FatigueConfig:
+    """``[fatigue]``: Matsui punching-shear fatigue of the RC deck (report 2.6, 3.1.2)."""
+
+    strength: str = opt(
+        "consistent",
+        '"consistent" (units-correct Matsui) or "report" (the report\'s printed numbers)',
+        choices=("consistent", "report"),
+    )
+    fc: float = opt(40.0e6, "concrete compressive strength f'c", unit="Pa", min=1.0e6, max=200.0e6)
+    counting: str = opt("rainflow", "cycle counting of the EMTL history", choices=("rainflow", "passage"))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario file.
+
+    Attributes
+    ----------
+    source
+        Path of the scenario file (``None`` when built in memory).
+    text
+        The effective scenario as TOML text (the file with the overrides applied).
+    overrides
+        The ``--set`` overrides applied, as given.
+    """
+
+    run: RunConfig = opt(factory=RunConfig)
+    bridge: BridgeConfig = opt(factory=BridgeConfig)
+    road: RoadConfig = opt(factory=RoadConfig)
+    traffic: TrafficConfig = opt(factory=TrafficConfig)
+    output: OutputConfig = opt(factory=OutputConfig)
+    fatigue: FatigueConfig = opt(factory=FatigueConfig)
+    format_version: int = opt(FORMAT_VERSION, "scenario format version", min=1, max=FORMAT_VERSION)
+    source: str | None = dataclasses.field(default=None, compare=False)
+    text: str = dataclasses.field(default="", compare=False, repr=False)
+    overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
+
+    @property
+    def base_dir(self) -> Path:
+        """Folder of the scenario file (for relative paths inside it)."""
+        return Path(self.source).resolve().parent if self.source else Path.cwd()
+
+    @property
+    def path_length(self) -> float:
+        """Roadway-bridge-roadway path length [m]."""
+        return self.road.approach_length + self.bridge.length + self.road.exit
+
+    def to_toml(self) -> str:
+        """The effective scenario as TOML text (loadable by :func:`loads_scenario`)."""
+        data = {k: v for k, v in to_plain(self).items() if k not in ("source", "text", "overrides")}
+        return dumps_toml(data)
+
+
+_SECTIONS = ("run", "bridge", "road", "traffic", "output", "fatigue", "format_version")
+
+
+def parse_override(text: str, source: str | Path | None = "--set") -> tuple[list[str], Any]:
+    """Parse one ``section.key=value`` override; the value is TOML (bare words are strings)."""
+    if "=" not in text:
+        raise ConfigError(source, text, None, "an override must look like section.key=value")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    parts = key.split(".")
+    if not key or any(not p for p in parts):
+        raise ConfigError(source, key, raw, "an override must look like section.key=value")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()
+    return parts, value
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str] | tuple[str, ...], source: str | Path | None) -> dict[str, Any]:
+    """Apply ``--set`` overrides to a raw scenario dict (returns a new dict)."""
+    import copy
+
+    out = copy.deepcopy(data)
+    for text in overrides:
+        parts, value = parse_override(text, f"{source} (--set)")
+        node = out
+        for i, p in enumerate(parts[:-1]):
+            child = node.setdefault(p, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{source} (--set)", ".".join(parts[: i + 1]), child, "is not a table")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def scenario_from_dict(
+    data: dict[str, Any], source: str | Path | None = None, text: str = "", overrides: tuple[str, ...] = ()
+) -> Scenario:
+    """Build and validate a :class:`Scenario` from parsed TOML data."""
+    for key, value in data.items():
+        if key not in _SECTIONS:
+            raise ConfigError(source, key, value, f"unknown table; allowed: {', '.join(_SECTIONS)}")
+    scenario: Scenario = build(Scenario, data, source)
+    scenario = dataclasses.replace(scenario, source=str(source) if source else None, overrides=tuple(overrides))
+    _cross_checks(scenario)
+    return dataclasses.replace(scenario, text=text or scenario.to_toml())
+
+
+def _cross_checks(sc: Scenario) -> None:
+    src = sc.source
+    ratio = sc.traffic.step / sc.run.dt
+    if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+        raise ConfigError(
+            src, "traffic.step", sc.traffic.step,
+            f"must be an integer multiple of run.dt = {sc.run.dt} s (ratio {ratio:.6g})",
+        )
+    if sc.output.rate * sc.run.dt > 1.0 + 1e-9:
+        raise ConfigError(
+            src, "output.rate", sc.output.rate,
+            f"cannot sample faster than the structural step (1/dt = {1.0 / sc.run.dt:g} Hz)",
+        )
+    warm = sc.run.warmup / sc.traffic.step
+    if abs(warm - round(warm)) > 1e-6 * max(1.0, warm):
+        raise ConfigError(src, "run.warmup", sc.run.warmup, f"must be a multiple of traffic.step = {sc.traffic.step} s")
+    if sc.traffic.source == "ca":
+        cell = sc.traffic.ca.cell_length
+        if abs(sc.traffic.step - 1.0) > 1e-12:
+            raise ConfigError(src, "traffic.step", sc.traffic.step, 'the CA runs at a 1 s step: set traffic.step = 1.0')
+        del cell
+    if sc.bridge.model == "modal-file" and sc.bridge.path:
+        p = Path(sc.bridge.path)
+        p = p if p.is_absolute() else sc.base_dir / p
+        if not p.exists():
+            raise ConfigError(src, "bridge.path", sc.bridge.path, f"file not found ({p})")
+    if sc.traffic.source != "listed" and sc.traffic.boundary == "periodic":
+        _check_density(sc)
+
+
+def _check_density(sc: Scenario) -> None:
+    """A periodic ring must have room for the requested vehicles (lengths and gaps)."""
+    t = sc.traffic
+    ring = sc.path_length
+    assert t.density is not None
+    n_lane = t.density * 1e-3 * ring
+    if sc.traffic.source == "ca":
+        cells = round(ring / t.ca.cell_length)
+        mean_cells = sum(share * t.ca.types[c].cells for c, share in t.composition.items() if share > 0)
+        need = n_lane * mean_cells
+        if need > cells:
+            raise ConfigError(
+                sc.source, "traffic.density", t.density,
+                f"{n_lane:.1f} vehicles per lane of {mean_cells:.2f} cells on average need {need:.0f} cells; "
+                f"the ring has {cells} cells of {t.ca.cell_length} m",
+            )
+        return
+    mean_len = 0.0
+    for c, share in t.composition.items():
+        tt = library.traffic_type(c)
+        mean_len += share * (tt.length + tt.min_gap)
+    need = n_lane * mean_len
+    if need > ring:
+        raise ConfigError(
+            sc.source, "traffic.density", t.density,
+            f"{n_lane:.1f} vehicles per lane of {mean_len:.1f} m (length + min_gap) need {need:.0f} m; "
+            f"the ring is {ring:.1f} m long",
+        )
+
+
+def loads_scenario(text: str, source: str | Path | None = None, overrides: tuple[str, ...] | list[str] = ()) -> Scenario:
+    """Parse scenario TOML text (see :func:`load_scenario`)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(source, "(file)", None, f"not valid TOML: {exc}") from None
+    data = apply_overrides(data, list(overrides), source)
+    effective = text if not overrides else None
+    sc = scenario_from_dict(data, source, text=effective or "", overrides=tuple(overrides))
+    return sc
+
+
+def load_scenario(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> Scenario:
+    """Load and validate a scenario file.
+
+    Parameters
+    ----------
+    path
+        The TOML scenario file.
+    overrides
+        ``section.key=value`` strings applied on top of the file (``--set``).
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; ``text`` holds the file text, or the effective
+        TOML when overrides were applied.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the key and the value of the first problem found.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(path, "(file)", str(path), "scenario file not found")
+    text = path.read_text(encoding="utf-8")
+    return loads_scenario(text, path, overrides)

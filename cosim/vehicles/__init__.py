@@ -1,0 +1,1 @@
+"""Vehicle models: data files, the generic assembler and the verification models."""
