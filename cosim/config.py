@@ -50,6 +50,55 @@ class RunConfig:
 
 
 @dataclass(frozen=True)
+class PrototypeConfig:
+    """``[bridge.prototype]``: the report's three-span, eight-girder bridge (data sheet defaults).
+
+    Girder section: the AASHTO Type V-VI family at 68 in depth.  ``girder_J`` and
+    ``girder_I_minor`` come from the section's plates (top flange 1.067 x 0.178 m,
+    web 1.295 x 0.2032 m, bottom flange 0.711 x 0.254 m):
+    J = sum b t^3 / 3 (1 - 0.63 t / b) = 0.008068 m^4 and I_minor = sum (thickness x width^3) / 12
+    = 0.02653 m^4 (flanges: width across, web: thickness across).
+    """
+
+    spans: tuple[float, ...] = opt(factory=lambda: (22.1, 29.5, 22.1), doc="span lengths", unit="m", min=0.0, min_open=True)
+    elements_per_span: tuple[int, ...] = opt(factory=lambda: (25, 25, 25), doc="deck element bays per span", min=1, max=400)
+    n_girders: int = opt(8, "number of girders", min=1, max=40)
+    girder_spacing: float = opt(2.419, "girder spacing", unit="m", min=0.0, min_open=True)
+    overhang: float = opt(0.914, "deck overhang outside the outer girders", unit="m", min=0.0)
+    strips_between_girders: int = opt(3, "deck element strips between adjacent girders", min=1, max=40)
+    strips_overhang: int = opt(1, "deck element strips in each overhang (0 when overhang = 0)", min=0, max=40)
+    deck_thickness: float = opt(0.2032, "deck slab thickness", unit="m", min=0.0, min_open=True)
+    deck_E: float = opt(29.725e9, "deck concrete modulus (4700 sqrt(f'c), f'c = 40 MPa)", unit="Pa", min=0.0, min_open=True)
+    deck_nu: float = opt(0.2, "deck Poisson ratio", min=0.0, max=0.49)
+    deck_density: float = opt(2400.0, "deck concrete density", unit="kg/m^3", min=0.0)
+    girder_E: float = opt(30.24e9, "girder concrete modulus (f'c = 41.4 MPa)", unit="Pa", min=0.0, min_open=True)
+    girder_nu: float = opt(0.2, "girder Poisson ratio", min=0.0, max=0.49)
+    girder_density: float = opt(2400.0, "girder concrete density", unit="kg/m^3", min=0.0)
+    girder_depth: float = opt(1.727, "girder depth (5 ft 8 in)", unit="m", min=0.0, min_open=True)
+    girder_area: float = opt(0.6794, "girder cross-section area", unit="m^2", min=0.0, min_open=True)
+    girder_I_major: float = opt(0.2638, "girder second moment about the horizontal axis", unit="m^4", min=0.0, min_open=True)
+    girder_I_minor: float = opt(0.02653, "girder second moment about the vertical axis (from plates)", unit="m^4", min=0.0, min_open=True)
+    girder_J: float = opt(0.008068, "girder torsion constant (from plates)", unit="m^4", min=0.0, min_open=True)
+    girder_centroid_height: float = opt(0.874, "girder centroid above the soffit", unit="m", min=0.0, min_open=True)
+    girder_shear_area_ratio: float = opt(0.5, "Timoshenko: vertical shear area / area", min=0.0, min_open=True, max=1.0)
+    timoshenko: bool = opt(False, "girders as Timoshenko (shear-flexible) frames")
+    haunch: float = opt(0.0254, "haunch between deck soffit and girder top", unit="m", min=0.0)
+    superimposed_mass: float = opt(300.0, "superimposed dead mass per girder line (at deck level)", unit="kg/m", min=0.0)
+    bearing_longitudinal: float = opt(6.5e6, "longitudinal bearing spring per girder and support line", unit="N/m", min=0.0)
+    bearing_transverse: float = opt(1.0e12, "transverse bearing spring (large = restraint)", unit="N/m", min=0.0)
+    bearing_at_soffit: bool = opt(True, "bearing springs act at the girder soffit (else at the girder centroid)")
+    drilling_factor: float = opt(1.0e-3, "drilling-rotation penalty of the deck membrane, times G", min=0.0, min_open=True, max=10.0)
+
+    def _check(self) -> list[tuple[str, Any, str]]:
+        out: list[tuple[str, Any, str]] = []
+        if len(self.elements_per_span) != len(self.spans):
+            out.append(("elements_per_span", self.elements_per_span, f"needs one count per span ({len(self.spans)})"))
+        if (self.overhang > 0) != (self.strips_overhang > 0):
+            out.append(("strips_overhang", self.strips_overhang, "use 0 strips exactly when overhang = 0"))
+        return out
+
+
+@dataclass(frozen=True)
 class BridgeConfig:
     """``[bridge]``: the structure and its modes."""
 
@@ -62,9 +111,25 @@ class BridgeConfig:
     mass_per_length: float = opt(18358.0, "beam: mass per unit length", unit="kg/m", min=0.0, min_open=True)
     width: float = opt(10.0, "beam: deck width carried by the beam", unit="m", min=0.0, min_open=True)
     path: str | None = opt(None, "modal-file: HDF5 modal file (relative to the scenario file)")
+    damping: str = opt("constant", "modal damping: constant ratio or Rayleigh through two frequencies",
+                       choices=("constant", "rayleigh"))
+    rayleigh_frequencies: tuple[float, float] = opt(factory=lambda: (1.7, 10.0),
+                                                    doc="rayleigh: frequencies with damping_ratio", unit="Hz",
+                                                    min=0.0, min_open=True)
+    supports: tuple[str, ...] = opt(factory=tuple, doc='beam: "pinned" or "fixed" at each support line (default all pinned)',
+                                    choices=("pinned", "fixed"))
+    elements_per_span: int = opt(20, "beam: frame elements per span", min=1, max=2000)
+    section_modulus: float | None = opt(None, "beam: section modulus for deck stress (none: stress zero)", unit="m^3",
+                                        min=0.0, min_open=True)
+    cache: bool = opt(True, "cache solved modes (env COSIM_CACHE_DIR or ~/.cache/cosim/modes)")
+    prototype: PrototypeConfig = opt(factory=PrototypeConfig, doc="prototype bridge inputs")
 
     def _check(self) -> list[tuple[str, Any, str]]:
         out: list[tuple[str, Any, str]] = []
+        if self.model == "beam" and self.supports and len(self.supports) != len(self.spans) + 1:
+            out.append(("supports", self.supports, f"needs one entry per support line ({len(self.spans) + 1})"))
+        if self.damping == "rayleigh" and not self.rayleigh_frequencies[0] < self.rayleigh_frequencies[1]:
+            out.append(("rayleigh_frequencies", self.rayleigh_frequencies, "needs f1 < f2"))
         if self.model == "modal-file" and not self.path:
             out.append(("path", self.path, 'model = "modal-file" needs path = "FILE.h5"'))
         if self.model == "beam" and len(self.spans) == 0:
@@ -76,20 +141,34 @@ class BridgeConfig:
         """Length of the bridge along x [m] (prototype: 73.7 m)."""
         if self.model == "beam":
             return float(sum(self.spans))
-        return 73.7
+        return float(sum(self.prototype.spans))
 
 
 @dataclass(frozen=True)
 class RoadConfig:
-    """``[road]``: the road surface and the approach and exit roads."""
+    """``[road]``: the road surface and the approach and exit roads.
 
-    roughness: float | str = opt(
-        "good",
-        'roughness class ("none", "very_good", "good", "average", "poor") or phi(n0)',
+    The roughness coefficient phi(n0) comes from exactly one of: ``roughness``
+    (class or number), ``iri`` (Eq. 6a), ``age_years`` alone (class by Eq. 7) or
+    ``age_years`` with ``iri0`` (IRI after t years by Eq. 6b, then Eq. 6a).  With
+    none of them the road is "good" (20e-6 m^3/cycle).
+    """
+
+    roughness: float | str | None = opt(
+        None,
+        'roughness class ("none", "very_good", "good", "average", "poor") or phi(n0); default "good"',
         unit="m^3/cycle",
     )
-    iri: float | None = opt(None, "international roughness index; gives phi(n0) by Eq. 6a", unit="m/km", min=0.0)
-    age_years: float | None = opt(None, "road age; gives the roughness class by Eq. 7", unit="years", min=0.0)
+    iri: float | None = opt(None, "international roughness index; gives phi(n0) by Eq. 6a", unit="m/km", min=0.0, max=20.0)
+    age_years: float | None = opt(None, "road age; gives the class by Eq. 7, or the IRI by Eq. 6b with iri0", unit="years", min=0.0)
+    iri0: float | None = opt(None, "Eq. 6b: initial IRI (use with age_years)", unit="m/km", min=0.0, max=20.0)
+    eta: float = opt(0.023, "Eq. 6b: environmental coefficient", unit="1/year", min=0.0, max=1.0)
+    snc: float = opt(4.0, "Eq. 6b: structural number SNC", min=0.0, max=20.0)
+    cesal: float | None = opt(None, "Eq. 6b: cumulative equivalent standard axle loads at age_years", unit="millions", min=0.0)
+    cesal_per_year: float | None = opt(None, "Eq. 6b: ESAL per year (cesal = rate * age_years)", unit="millions/year", min=0.0)
+    n_min: float = opt(0.011, "lowest spatial frequency of the roughness band (ISO 8608)", unit="cycle/m", min=0.0, min_open=True)
+    n_max: float = opt(2.83, "highest spatial frequency of the roughness band (ISO 8608)", unit="cycle/m", min=0.0, min_open=True, max=50.0)
+    grid_spacing: float = opt(0.02, "roughness FFT grid spacing (cubic interpolation between)", unit="m", min=0.001, max=0.5)
     tracks: str = opt("identical", "left and right wheel tracks", choices=("identical", "independent"))
     approach_length: float = opt(75.0, "road before the bridge", unit="m", min=0.0, min_open=True)
     exit_length: float | None = opt(None, "road after the bridge (default: approach_length)", unit="m", min=0.0, min_open=True)
@@ -100,14 +179,37 @@ class RoadConfig:
             out.append(("roughness", self.roughness, f"must be one of {', '.join(ROUGHNESS_CLASSES)} or a number"))
         if isinstance(self.roughness, float) and (self.roughness < 0 or not math.isfinite(self.roughness)):
             out.append(("roughness", self.roughness, "phi(n0) must be a finite number >= 0"))
-        if self.iri is not None and self.age_years is not None:
-            out.append(("iri", self.iri, "give only one of iri and age_years"))
+        given = [(k, getattr(self, k)) for k in ("roughness", "iri", "age_years") if getattr(self, k) is not None]
+        if len(given) > 1:
+            (k1, _), (k2, v2) = given[0], given[1]
+            out.append((k2, v2, f"give only one of roughness, iri and age_years ({k1} is given too)"))
+        if self.iri0 is not None and self.age_years is None:
+            out.append(("iri0", self.iri0, "iri0 is the initial IRI of Eq. 6b: give age_years with it"))
+        if self.cesal is not None and self.cesal_per_year is not None:
+            out.append(("cesal_per_year", self.cesal_per_year, "give only one of cesal and cesal_per_year"))
+        for k in ("cesal", "cesal_per_year"):
+            if getattr(self, k) is not None and self.iri0 is None:
+                out.append((k, getattr(self, k), "only used by Eq. 6b: give iri0 and age_years with it"))
+        if self.age_years is not None and self.iri0 is None and self.age_years > 15.0:
+            out.append(("age_years", self.age_years, "Eq. 7 covers 0-15 years; give iri0 (Eq. 6b) for older roads"))
+        if self.n_min >= self.n_max:
+            out.append(("n_min", self.n_min, f"must be below n_max = {self.n_max} cycle/m"))
+        if self.n_max * self.grid_spacing >= 0.25:
+            out.append(("grid_spacing", self.grid_spacing,
+                        f"too coarse for n_max = {self.n_max} cycle/m: need grid_spacing < 1 / (4 n_max)"))
         return out
 
     @property
     def exit(self) -> float:
         """Length of the exit road [m]."""
         return self.approach_length if self.exit_length is None else self.exit_length
+
+    @property
+    def phi0(self) -> float:
+        """Roughness coefficient phi(n0) [m^3/cycle] from whichever key gives it (Eq. 6-7)."""
+        from cosim.road import resolve_phi0
+
+        return resolve_phi0(self)[0]
 
 
 @dataclass(frozen=True)
@@ -410,8 +512,14 @@ def loads_scenario(text: str, source: str | Path | None = None, overrides: tuple
         raise ConfigError(source, "(file)", None, f"not valid TOML: {exc}") from None
     data = apply_overrides(data, list(overrides), source)
     effective = text if not overrides else None
-    sc = scenario_from_dict(data, source, text=effective or "", overrides=tuple(overrides))
-    return sc
+    try:
+        return scenario_from_dict(data, source, text=effective or "", overrides=tuple(overrides))
+    except ConfigError as exc:
+        keys = {o.partition("=")[0].strip() for o in overrides}
+        hit = next((k for k in keys if exc.key == k or exc.key.startswith(k + ".")), None)
+        if hit is None:
+            raise
+        raise ConfigError(f"{source} (--set {hit})", exc.key, exc.value, exc.message) from None
 
 
 def load_scenario(path: str | Path, overrides: tuple[str, ...] | list[str] = ()) -> Scenario:

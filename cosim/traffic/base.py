@@ -70,9 +70,13 @@ class RoadPath:
 
 
 def _ro(a: np.ndarray, dtype: type) -> np.ndarray:
-    arr = np.array(a, dtype=dtype, copy=True)
-    arr.setflags(write=False)
-    return arr
+    """A read-only view of ``a`` as ``dtype`` (copied only when the dtype differs).
+
+    Frames do not copy: a source hands over fresh arrays and never modifies them afterwards.
+    """
+    view = np.asarray(a, dtype=dtype).view()
+    view.setflags(write=False)
+    return view
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,223 @@
+"""Streaming HDF5 results writer (results file format version 1, DESIGN section 5).
+
+The file is written under a temporary name ``NAME.partial.h5`` next to the
+target and renamed to the target only after a clean finish, with the root
+attribute ``complete=True``.  A run that fails keeps the partial file with
+``complete=False`` and the error text in the attribute ``error``, so what was
+computed is never lost and never mistaken for a finished run.  An existing
+target is never overwritten unless asked (``overwrite=True``).
+
+Every dataset carries a ``units`` attribute; compound tables carry one JSON
+object mapping column to unit.  Datasets grow along their first axis in chunks
+and are compressed, so memory does not grow with the duration.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from cosim import __version__
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+
+
+class OutputExistsError(FileExistsError):
+    """The results file exists and ``--overwrite`` was not given."""
+
+
+def partial_path(path: Path) -> Path:
+    """Temporary name of a results file while it is being written."""
+    name = path.name[:-3] if path.name.endswith(".h5") else path.name
+    return path.with_name(f"{name}.partial.h5")
+
+
+class Series:
+    """A dataset that grows along axis 0, written in blocks.
+
+    Parameters
+    ----------
+    ds
+        The resizable h5py dataset.
+    block
+        Rows buffered in memory before a write.
+    """
+
+    def __init__(self, ds: h5py.Dataset, block: int = 1024) -> None:
+        self.ds = ds
+        self.block = block
+        self._buf: list[np.ndarray] = []
+        self._n_buf = 0
+
+    def append(self, rows: np.ndarray) -> None:
+        """Append rows (shape ``(k, *row_shape)`` or a single row)."""
+        rows = np.asarray(rows, dtype=self.ds.dtype)
+        if rows.ndim == self.ds.ndim - 1 or (self.ds.dtype.names and rows.ndim == 0):
+            rows = rows[None]
+        if len(rows) == 0:
+            return
+        self._buf.append(rows)
+        self._n_buf += len(rows)
+        if self._n_buf >= self.block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows."""
+        if not self._buf:
+            return
+        data = np.concatenate(self._buf, axis=0)
+        n0 = self.ds.shape[0]
+        self.ds.resize(n0 + len(data), axis=0)
+        self.ds[n0:] = data
+        self._buf.clear()
+        self._n_buf = 0
+
+    def __len__(self) -> int:
+        return self.ds.shape[0] + self._n_buf
+
+
+class ResultsWriter:
+    """Writes one results file.
+
+    Parameters
+    ----------
+    path
+        Target file name.
+    scenario_text
+        Full TOML text of the (effective) scenario, stored as the root attribute ``scenario``.
+    attrs
+        Further root attributes (``seed``, ``dt``, ...).
+    overwrite
+        Replace an existing target.
+
+    Raises
+    ------
+    OutputExistsError
+        If ``path`` exists and ``overwrite`` is false (raised before anything is written).
+    """
+
+    def __init__(self, path: str | Path, scenario_text: str, attrs: dict[str, Any] | None = None,
+                 overwrite: bool = False) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise OutputExistsError(f"{self.path} exists; pass --overwrite to replace it")
+        self.tmp = partial_path(self.path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.tmp.exists():
+            log.warning("replacing the partial file of an earlier run: %s", self.tmp)
+        self.h5 = h5py.File(self.tmp, "w")
+        self._t0 = time.perf_counter()
+        self._series: list[Series] = []
+        root = self.h5.attrs
+        root["format_version"] = FORMAT_VERSION
+        root["cosim_version"] = __version__
+        root["scenario"] = scenario_text
+        root["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        root["complete"] = False
+        for k, v in (attrs or {}).items():
+            root[k] = v
+        self._closed = False
+
+    # -- datasets ----------------------------------------------------------
+    def series(self, name: str, row_shape: tuple[int, ...], units: str, dtype: Any = np.float64,
+               block: int = 1024, attrs: dict[str, Any] | None = None) -> Series:
+        """Create a dataset growing along axis 0 with rows of ``row_shape``."""
+        chunk_rows = max(1, min(block, int(2**20 / max(1, int(np.prod(row_shape)) * np.dtype(dtype).itemsize))))
+        ds = self.h5.create_dataset(
+            name, shape=(0, *row_shape), maxshape=(None, *row_shape), dtype=dtype,
+            chunks=(chunk_rows, *row_shape) if row_shape else (chunk_rows,), compression="gzip", compression_opts=4,
+            shuffle=True,
+        )
+        ds.attrs["units"] = units
+        for k, v in (attrs or {}).items():
+            ds.attrs[k] = v
+        s = Series(ds, block)
+        self._series.append(s)
+        return s
+
+    def table(self, name: str, columns: list[tuple[str, Any, str]], block: int = 4096) -> Series:
+        """Create a growing compound table; ``columns`` are ``(name, dtype, unit)``."""
+        dtype = np.dtype([(c, t) for c, t, _ in columns])
+        ds = self.h5.create_dataset(
+            name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(block,), compression="gzip",
+            compression_opts=4, shuffle=True,
+        )
+        ds.attrs["units"] = json.dumps({c: u for c, _, u in columns})
+        s = Series(ds, block)
+        self._series.append(s)
+        return s
+
+    def array(self, name: str, data: Any, units: str, attrs: dict[str, Any] | None = None) -> h5py.Dataset:
+        """Write a whole dataset at once."""
+        data = np.asarray(data)
+        kw = {"compression": "gzip", "compression_opts": 4} if data.size > 64 and data.dtype.kind != "O" else {}
+        ds = self.h5.create_dataset(name, data=data, **kw)
+        ds.attrs["units"] = units
+        for k, v in (attrs or {}).items():
+            ds.attrs[k] = v
+        return ds
+
+    def set_attrs(self, group: str = "/", **attrs: Any) -> None:
+        """Set attributes on a group (created if missing)."""
+        g = self.h5.require_group(group) if group != "/" else self.h5
+        for k, v in attrs.items():
+            g.attrs[k] = v
+
+    def flush(self) -> None:
+        """Write all buffered rows and flush the file (a crash keeps what was flushed)."""
+        for s in self._series:
+            s.flush()
+        self.h5.flush()
+
+    # -- ending ---------------------------------------------------------------
+    def finish(self, **attrs: Any) -> Path:
+        """Close cleanly: ``complete=True``, wall time, rename to the target."""
+        self.flush()
+        root = self.h5.attrs
+        for k, v in attrs.items():
+            root[k] = v
+        root["wall_time_s"] = time.perf_counter() - self._t0
+        root["complete"] = True
+        self.h5.close()
+        self._closed = True
+        os.replace(self.tmp, self.path)
+        log.info("wrote %s", self.path)
+        return self.path
+
+    def fail(self, error: BaseException | str) -> Path:
+        """Close after a failure: keep the partial file with ``complete=False`` and the error."""
+        if self._closed:
+            return self.tmp
+        try:
+            self.flush()
+        except Exception:  # keep going: the error attribute matters more
+            log.exception("could not flush the partial results")
+        root = self.h5.attrs
+        root["complete"] = False
+        root["error"] = f"{type(error).__name__}: {error}" if isinstance(error, BaseException) else str(error)
+        root["wall_time_s"] = time.perf_counter() - self._t0
+        self.h5.close()
+        self._closed = True
+        log.error("run did not finish; partial results kept in %s", self.tmp)
+        return self.tmp
+
+    def __enter__(self) -> "ResultsWriter":
+        return self
+
+    def __exit__(self, exc_type: Any, exc: BaseException | None, tb: Any) -> None:
+        if self._closed:
+            return
+        if exc is not None:
+            self.fail(exc)
+        else:
+            self.finish()

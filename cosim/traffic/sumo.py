@@ -1,0 +1,331 @@
+"""SUMO traffic, in-process through libsumo.
+
+:class:`SumoTraffic` builds the network and demand with :mod:`sumo_net`, starts
+SUMO with libsumo, subscribes to every vehicle's edge, lane, position, lateral
+offset, speed and acceleration, steps SUMO at ``traffic.step`` and hands out
+:class:`~cosim.traffic.base.TrafficFrame` objects interpolated to any time
+inside the current step (:mod:`cosim.traffic.interpolate`).
+
+SUMO options used (and why):
+
+* ``--step-method.ballistic true``: constant acceleration within a step, so the
+  cubic Hermite interpolation between steps is exact and C1;
+* ``--time-to-teleport -1``: no teleports (the ring keeps its density);
+* ``--lanechange.duration D`` (default) or ``--lateral-resolution R``
+  (sublane model): lane changes are continuous lateral motions;
+* ``--seed``: from ``run.seed`` (:func:`cosim.seeds.sumo_seed`).
+
+libsumo holds one simulation per process.  Starting a second
+:class:`SumoTraffic` while one is running raises :class:`~cosim.errors.TrafficError`.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from cosim import seeds
+from cosim.config import Scenario
+from cosim.errors import TrafficError
+from cosim.traffic.base import RoadPath, TrafficFrame
+from cosim.traffic.interpolate import StepInterpolant
+from cosim.vehicles import library
+from sumo_net.demand import Placement, VType, open_flows, ring_routes
+from sumo_net.network import NetworkSpec, binary, build_network
+
+log = logging.getLogger(__name__)
+
+_ACTIVE: "SumoTraffic | None" = None
+
+
+def vtypes_for(classes: list[str], car_follow_model: str) -> list[VType]:
+    """SUMO vehicle types of the library classes ``classes``."""
+    out = []
+    for name in classes:
+        t = library.traffic_type(name)
+        out.append(VType(name, t.length, t.min_gap, t.accel, t.decel, t.max_speed, t.sigma, t.tau, t.speed_dev,
+                         t.vclass, car_follow_model))
+    return out
+
+
+def exact_counts(total: int, shares: dict[str, float]) -> dict[str, int]:
+    """Integer counts summing to ``total`` closest to ``shares`` (largest remainder)."""
+    names = list(shares)
+    raw = np.array([shares[n] * total for n in names])
+    counts = np.floor(raw).astype(int)
+    rest = total - counts.sum()
+    order = np.argsort(-(raw - counts), kind="stable")
+    counts[order[:rest]] += 1
+    return {n: int(c) for n, c in zip(names, counts)}
+
+
+def ring_placements(spec: NetworkSpec, density: float, shares: dict[str, float],
+                    rng: np.random.Generator) -> list[Placement]:
+    """Place ``density`` [veh/km/lane] vehicles on the ring at fixed positions.
+
+    The total count is ``round(density * ring * lanes)``; class counts follow the
+    shares exactly up to rounding (largest remainder); the class order is shuffled
+    and dealt to the lanes in turn; in each lane the vehicles are spaced so that the
+    free space beyond every vehicle's length and minimum gap is equal, starting at a
+    random offset.
+    """
+    total = int(round(density * 1e-3 * spec.ring_length * spec.lanes))
+    counts = exact_counts(total, shares)
+    kinds = [n for n in shares for _ in range(counts[n])]
+    kinds = [kinds[i] for i in rng.permutation(len(kinds))]
+    edges = spec.edges
+    starts = np.cumsum([0.0] + [spec.edge_lengths[e] for e in edges])
+    out: list[Placement] = []
+    counter = {n: 0 for n in shares}
+    for lane in range(spec.lanes):
+        lane_kinds = kinds[lane :: spec.lanes]
+        if not lane_kinds:
+            continue
+        types = [library.traffic_type(k) for k in lane_kinds]
+        need = sum(t.length + t.min_gap for t in types)
+        extra = (spec.ring_length - need) / len(types)
+        if extra < 0.05:
+            raise TrafficError(
+                f"lane {lane}: {len(types)} vehicles need {need:.1f} m of the {spec.ring_length:.1f} m ring"
+            )
+        front = rng.uniform(0.0, spec.ring_length)
+        for i, (k, t) in enumerate(zip(lane_kinds, types)):
+            if i > 0:
+                prev = types[i - 1]
+                front -= prev.length + t.min_gap + extra
+            arc = front % spec.ring_length
+            j = int(np.searchsorted(starts, arc, side="right") - 1)
+            j = min(j, len(edges) - 1)
+            vid = f"{k}.{counter[k]}"
+            counter[k] += 1
+            out.append(Placement(vid, k, edges[j], float(arc - starts[j]), lane))
+    return out
+
+
+class SumoTraffic:
+    """A :class:`~cosim.traffic.base.TrafficSource` backed by SUMO (libsumo).
+
+    Parameters
+    ----------
+    scenario
+        The scenario (traffic, road and bridge lengths, run seed and duration).
+    cache_dir
+        Cache root for generated network and demand files (default ``$COSIM_CACHE_DIR``
+        or ``~/.cache/cosim``).
+    """
+
+    def __init__(self, scenario: Scenario, cache_dir: Path | None = None) -> None:
+        tc = scenario.traffic
+        self.scenario = scenario
+        self.traffic_step = tc.step
+        self.path = RoadPath(
+            approach=scenario.road.approach_length, bridge=scenario.bridge.length, exit=scenario.road.exit,
+            lanes=tc.lanes, lane_width=tc.lane_width, periodic=tc.boundary == "periodic",
+        )
+        self.spec = NetworkSpec(
+            lanes=tc.lanes, lane_width=tc.lane_width, approach=self.path.approach, bridge=self.path.bridge,
+            exit=self.path.exit, periodic=self.path.periodic, speed_limit=tc.speed_limit,
+            lead_in=tc.sumo.lead_in, run_out=tc.sumo.run_out,
+        )
+        self.cache_dir = cache_dir
+        self.classes = tuple(library.CLASS_ORDER)
+        self._shares = {k: v for k, v in tc.composition.items() if v > 0}
+        self._offsets = self.spec.edge_offsets
+        self._lengths = {n: library.traffic_type(n).length for n in self.classes}
+        self._ids: dict[str, int] = {}
+        self._info: dict[int, tuple[str, str]] = {}
+        self._k = 0
+        self._prev: TrafficFrame | None = None
+        self._cur: TrafficFrame | None = None
+        self._running = False
+        self._interp: StepInterpolant | None = None
+        self.teleports = 0
+        self.collisions = 0
+        self.n_placed = 0
+
+    # -- life cycle -------------------------------------------------------
+    def _files(self) -> tuple[Path, Path]:
+        tc = self.scenario.traffic
+        horizon = self.scenario.run.warmup + self.scenario.run.duration + 10.0
+        net = build_network(self.spec, self.cache_dir)
+        types = vtypes_for(list(self._shares), tc.sumo.car_follow_model)
+        if self.path.periodic:
+            assert tc.density is not None
+            rng = seeds.generator(self.scenario.run.seed, "traffic")
+            placements = ring_placements(self.spec, tc.density, self._shares, rng)
+            self.n_placed = len(placements)
+            rou = ring_routes(self.spec, types, placements, horizon, self.cache_dir)
+        else:
+            assert tc.flow is not None
+            rou = open_flows(self.spec, types, self._shares, tc.flow, horizon, tc.arrivals, self.cache_dir)
+        return net, rou
+
+    def command(self) -> list[str]:
+        """The SUMO command line (without the binary) used by :meth:`reset`."""
+        tc = self.scenario.traffic
+        net, rou = self._files()
+        cmd = [
+            "-n", str(net), "-r", str(rou),
+            "--step-length", f"{tc.step:.6g}",
+            "--step-method.ballistic", "true",
+            "--time-to-teleport", "-1",
+            "--seed", str(seeds.sumo_seed(self.scenario.run.seed)),
+            "--no-step-log", "true",
+            "--duration-log.disable", "true",
+            "--collision.action", "warn",
+            "--begin", "0",
+        ]
+        if tc.sumo.lane_change == "sublane":
+            cmd += ["--lateral-resolution", f"{tc.sumo.lateral_resolution:.6g}"]
+        else:
+            cmd += ["--lanechange.duration", f"{tc.sumo.lane_change_duration:.6g}"]
+        cmd += list(tc.sumo.extra_args)
+        return cmd
+
+    def reset(self) -> None:
+        """Start SUMO at time 0 (first step inserts the vehicles)."""
+        global _ACTIVE
+        if _ACTIVE is not None and _ACTIVE is not self:
+            raise TrafficError(
+                "libsumo runs one simulation per process and another SumoTraffic is running; "
+                "close it first (or run the second simulation in another process)"
+            )
+        import libsumo
+
+        if self._running:
+            self.close()
+        cmd = self.command()
+        try:
+            libsumo.start([binary("sumo")] + cmd)
+        except Exception as exc:  # libsumo raises its own TraCIException
+            raise TrafficError(f"SUMO failed to start: {exc}") from exc
+        _ACTIVE = self
+        self._running = True
+        self._ids.clear()
+        self._info.clear()
+        self._k = 0
+        self.teleports = 0
+        self.collisions = 0
+        # SUMO's first step inserts the vehicles departing at 0: that state is traffic time 0.
+        self._advance()
+        self._prev = self._cur
+        if self.path.periodic:
+            n = len(libsumo.vehicle.getIDList())
+            if n != self.n_placed:
+                pending = len(libsumo.simulation.getPendingVehicles())
+                self.close()
+                raise TrafficError(f"SUMO inserted {n} of {self.n_placed} ring vehicles ({pending} pending)")
+        log.info("SUMO started: %s vehicles, step %.3g s", len(self._cur), self.traffic_step)
+
+    def close(self) -> None:
+        """Close SUMO (idempotent)."""
+        global _ACTIVE
+        if self._running:
+            import libsumo
+
+            try:
+                libsumo.close()
+            finally:
+                self._running = False
+                if _ACTIVE is self:
+                    _ACTIVE = None
+
+    def __enter__(self) -> "SumoTraffic":
+        self.reset()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- stepping ----------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Current traffic time [s] (``k * traffic_step``)."""
+        return self._k * self.traffic_step
+
+    def step(self) -> None:
+        """Advance SUMO by one traffic step and read the new frame."""
+        import libsumo
+
+        if not self._running:
+            raise TrafficError("SumoTraffic.step() before reset()")
+        self._k += 1
+        self._advance()
+
+    def _advance(self) -> None:
+        import libsumo
+
+        libsumo.simulationStep()
+        self.teleports += libsumo.simulation.getStartingTeleportNumber()
+        self.collisions += libsumo.simulation.getCollidingVehiclesNumber()
+        variables = [libsumo.VAR_ROAD_ID, libsumo.VAR_LANEPOSITION, libsumo.VAR_LANE_INDEX,
+                     libsumo.VAR_LANEPOSITION_LAT, libsumo.VAR_SPEED, libsumo.VAR_ACCELERATION]
+        for vid in libsumo.simulation.getDepartedIDList():
+            libsumo.vehicle.subscribe(vid, variables)
+            if vid not in self._ids:
+                num = len(self._ids)
+                self._ids[vid] = num
+                self._info[num] = (libsumo.vehicle.getTypeID(vid), vid)
+        self._prev = self._cur
+        self._cur = self._read_frame(self.time)
+
+    def _read_frame(self, t: float) -> TrafficFrame:
+        import libsumo
+
+        res = libsumo.vehicle.getAllSubscriptionResults()
+        n = len(res)
+        ids = np.empty(n, np.int64)
+        cls = np.empty(n, np.int16)
+        s = np.empty(n)
+        y = np.empty(n)
+        lane = np.empty(n, np.int16)
+        v = np.empty(n)
+        a = np.empty(n)
+        keep = np.ones(n, bool)
+        codes = {name: i for i, name in enumerate(self.classes)}
+        K_ROAD, K_POS, K_LANE = libsumo.VAR_ROAD_ID, libsumo.VAR_LANEPOSITION, libsumo.VAR_LANE_INDEX
+        K_LAT, K_V, K_A = libsumo.VAR_LANEPOSITION_LAT, libsumo.VAR_SPEED, libsumo.VAR_ACCELERATION
+        for i, (vid, r) in enumerate(res.items()):
+            num = self._ids[vid]
+            ids[i] = num
+            cls[i] = codes[self._info[num][0]]
+            edge = r[K_ROAD]
+            off = self._offsets.get(edge)
+            if off is None:  # inside a junction: cannot happen without internal links
+                keep[i] = False
+                continue
+            s[i] = off + r[K_POS]
+            lane[i] = r[K_LANE]
+            y[i] = (r[K_LANE] - (self.path.lanes - 1) / 2.0) * self.path.lane_width + r[K_LAT]
+            v[i] = r[K_V]
+            a[i] = r[K_A]
+        if self.path.periodic:
+            s = self.path.wrap(s)
+        else:
+            length = np.array([self._lengths[self.classes[c]] for c in cls]) if n else np.zeros(0)
+            keep &= (s >= self.path.s_min) & (s - length < self.path.s_max)
+        order = np.argsort(ids[keep], kind="stable")
+        sel = np.flatnonzero(keep)[order]
+        return TrafficFrame(t, ids[sel], cls[sel], s[sel], y[sel], lane[sel], v[sel], a[sel], self.classes)
+
+    def frame_at(self, t: float) -> TrafficFrame:
+        """The traffic at time ``t`` in ``[time - traffic_step, time]`` [s], interpolated."""
+        assert self._cur is not None and self._prev is not None, "reset() first"
+        tol = 1e-9 * max(1.0, abs(t))
+        if t > self._cur.time + tol or t < self._prev.time - tol:
+            raise ValueError(f"frame_at({t}) outside the current step [{self._prev.time}, {self._cur.time}]")
+        if self._interp is None or self._interp.f1 is not self._cur:
+            self._interp = StepInterpolant(self._prev, self._cur, self.path)
+        return self._interp.at(t)
+
+    @property
+    def current(self) -> TrafficFrame:
+        """The frame at the current traffic time (not interpolated)."""
+        assert self._cur is not None
+        return self._cur
+
+    def vehicle_info(self) -> dict[int, tuple[str, str]]:
+        """``{id: (class name, SUMO id)}`` of every vehicle seen so far."""
+        return dict(self._info)

@@ -1,0 +1,120 @@
+"""Scenario files: loading, defaults, overrides and every bad-input case (no SUMO needed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from cosim.config import Scenario, load_scenario, loads_scenario
+from cosim.errors import ConfigError
+
+from conftest import ROOT, scenario_text
+
+
+def _err(text: str, overrides=()) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        loads_scenario(text, "bad.toml", overrides)
+    return info.value
+
+
+def test_prototype_scenario_loads_with_report_values() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml")
+    assert sc.traffic.lanes == 3
+    assert sc.traffic.density == 33.0
+    assert sc.traffic.composition == {"heavy_truck": 0.2, "light_truck": 0.3, "car": 0.5}
+    assert sc.traffic.speed_limit == 30.0
+    assert sc.traffic.boundary == "periodic"
+    assert sc.road.roughness == "good"
+    assert sc.bridge.length == pytest.approx(73.7)
+    assert sc.path_length == pytest.approx(223.7)
+
+
+def test_empty_file_gives_defaults() -> None:
+    sc = loads_scenario("", "empty.toml")
+    assert sc == Scenario()
+
+
+def test_effective_toml_round_trips() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", ["traffic.density=22", "run.seed=3"])
+    again = loads_scenario(sc.to_toml(), "again.toml")
+    assert again == sc
+    assert sc.traffic.density == 22.0 and sc.run.seed == 3
+
+
+def test_overrides_nested_and_bare_strings() -> None:
+    sc = loads_scenario("", "x.toml", ["traffic.sumo.lane_change=sublane", "road.roughness=poor",
+                                        "traffic.composition={car=1.0}"])
+    assert sc.traffic.sumo.lane_change == "sublane"
+    assert sc.road.roughness == "poor"
+    assert sc.traffic.composition == {"car": 1.0}
+
+
+@pytest.mark.parametrize(
+    "text, key, value",
+    [
+        (scenario_text(run={"durashun": "3.0"}), "run.durashun", "3.0"),
+        (scenario_text(tarffic={"lanes": "3"}), "tarffic", None),
+        (scenario_text(run={"duration": '"long"'}), "run.duration", "long"),
+        (scenario_text(traffic={"lanes": "2.5"}), "traffic.lanes", "2.5"),
+        (scenario_text(traffic={"lanes": "0"}), "traffic.lanes", "0"),
+        (scenario_text(run={"dt": "-0.001"}), "run.dt", "-0.001"),
+        (scenario_text(traffic={"source": '"vissim"'}), "traffic.source", "vissim"),
+        (scenario_text(traffic={"composition": "{ car = 0.5, heavy_truck = 0.2 }"}), "traffic.composition", "0.7"),
+        (scenario_text(traffic={"composition": "{ car = 0.5, bus = 0.5 }"}), "traffic.composition.bus", "0.5"),
+        (scenario_text(traffic={"step": "0.105"}, run={"dt": "0.002"}), "traffic.step", "0.105"),
+        (scenario_text(traffic={"density": "200.0"}), "traffic.density", "200.0"),
+        (scenario_text(traffic={"boundary": '"open"'}), "traffic.flow", "None"),
+        (scenario_text(road={"roughness": '"bumpy"'}), "road.roughness", "bumpy"),
+        (scenario_text(road={"iri": "2.0", "age_years": "12"}), "road.iri", "2.0"),
+        (scenario_text(bridge={"model": '"modal-file"'}), "bridge.path", "None"),
+        (scenario_text(bridge={"model": '"modal-file"', "path": '"nowhere.h5"'}), "bridge.path", "nowhere.h5"),
+        (scenario_text(output={"rate": "1000.0"}), "output.rate", "1000.0"),
+        (scenario_text(traffic={"source": '"ca"'}), "traffic.step", "0.1"),
+        (scenario_text(traffic={"source": '"listed"'}), "traffic.vehicles", "[]"),
+        (scenario_text(fatigue={"strength": '"sloppy"'}), "fatigue.strength", "sloppy"),
+        (scenario_text(run={"warmup": "10.05"}), "run.warmup", "10.05"),
+        ("format_version = 2\n", "format_version", "2"),
+    ],
+)
+def test_bad_input_names_file_key_and_value(text: str, key: str, value: str | None) -> None:
+    err = _err(text)
+    msg = str(err)
+    assert msg.startswith("bad.toml")
+    assert err.key == key, msg
+    assert key in msg
+    if value is not None:
+        assert value in msg, msg
+
+
+def test_listed_vehicle_errors() -> None:
+    text = "[traffic]\nsource = \"listed\"\n[[traffic.vehicles]]\nmodel = \"unicycle\"\n"
+    err = _err(text)
+    assert err.key == "traffic.vehicles[0].model" and "unicycle" in str(err)
+    text = "[traffic]\nsource = \"listed\"\n[[traffic.vehicles]]\nmodel = \"moving_force\"\n"
+    err = _err(text)
+    assert err.key == "traffic.vehicles[0].weight"
+    text = "[traffic]\nsource = \"listed\"\n[[traffic.vehicles]]\nmodel = \"car\"\nlane = 5\n"
+    err = _err(text)
+    assert err.key == "traffic.vehicles[0].lane" and "5" in str(err)
+
+
+def test_override_errors_name_the_override() -> None:
+    err = _err("", ["traffic.density=abc"])
+    assert "--set" in err.source and err.key == "traffic.density" and "abc" in str(err)
+    err = _err("", ["nonsense"])
+    assert "nonsense" in str(err)
+
+
+def test_invalid_toml_and_missing_file(tmp_path) -> None:
+    err = _err("[run\nname=1")
+    assert "not valid TOML" in str(err)
+    with pytest.raises(ConfigError) as info:
+        load_scenario(tmp_path / "missing.toml")
+    assert "missing.toml" in str(info.value)
+
+
+def test_density_check_uses_vehicle_lengths() -> None:
+    # all heavy trucks (16.5 m + 2.5 m gap) fit 52 veh/km but not 60
+    ok = scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "50.0"})
+    loads_scenario(ok, "ok.toml")
+    err = _err(scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "60.0"}))
+    assert err.key == "traffic.density" and "60.0" in str(err)

@@ -1,0 +1,170 @@
+"""SUMO traffic with the real SUMO (libsumo from the eclipse-sumo/libsumo wheels)."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from cosim.errors import TrafficError
+from cosim.traffic.run import run_traffic
+from cosim.traffic.sumo import SumoTraffic, exact_counts
+from cosim.vehicles import library
+
+from conftest import make_scenario
+
+pytestmark = pytest.mark.sumo
+
+
+def ring(duration: float = 600.0, warmup: float = 60.0, seed: int = 1, **traffic) -> "Scenario":
+    t = {"density": "33.0", "step": "0.1"}
+    t.update({k: str(v) for k, v in traffic.items()})
+    return make_scenario(run={"duration": str(duration), "warmup": str(warmup), "seed": str(seed)}, traffic=t)
+
+
+def test_ring_keeps_count_density_and_no_teleports(tmp_path) -> None:
+    sc = ring(duration=600.0)
+    path = run_traffic(sc, tmp_path / "ring.h5", progress=False, figures=False)
+    with h5py.File(path) as f:
+        g = f["traffic"]
+        n_expected = round(33.0e-3 * 223.7 * 3)
+        assert g.attrs["min_vehicles_on_path"] == g.attrs["max_vehicles_on_path"] == n_expected
+        density = g.attrs["measured_density"]
+        assert abs(density / 33.0 - 1.0) < 0.02, density
+        assert g.attrs["teleports"] == 0 and g.attrs["collisions"] == 0
+        # mean speed and flow are stored, and consistent: q = k v on a ring (fundamental relation)
+        v, q = g.attrs["measured_mean_speed"], g.attrs["measured_flow"]
+        assert 5.0 < v < 30.0
+        assert q == pytest.approx(density * v * 3.6, rel=0.05)
+        traj = g["trajectories"][...]
+        per_step = np.bincount(np.round(traj["time"] / 0.1).astype(int))
+        assert (per_step == n_expected).all()
+        assert traj["x"].min() >= -75.0 and traj["x"].max() < 148.7
+        assert len(f["traffic/time"]) == 6001
+
+
+def test_ring_composition_is_exact_up_to_rounding(tmp_path) -> None:
+    sc = ring(duration=1.0, warmup=0.0)
+    path = run_traffic(sc, tmp_path / "c.h5", progress=False, figures=False)
+    with h5py.File(path) as f:
+        classes = [c.decode() for c in f["traffic/vehicles"]["class"]]
+    counts = {c: classes.count(c) for c in ("car", "light_truck", "heavy_truck")}
+    assert counts == exact_counts(22, {"heavy_truck": 0.2, "light_truck": 0.3, "car": 0.5})
+    assert counts == {"car": 11, "light_truck": 7, "heavy_truck": 4}
+
+
+def test_open_road_flow_and_composition(tmp_path) -> None:
+    sc = make_scenario(
+        run={"duration": "600.0", "warmup": "60.0"},
+        traffic={"boundary": '"open"', "flow": "600.0", "density": "33.0"},
+    )
+    path = run_traffic(sc, tmp_path / "open.h5", progress=False, figures=False)
+    with h5py.File(path) as f:
+        q = f["traffic"].attrs["measured_flow"]
+        assert abs(q / 600.0 - 1.0) < 0.05, q
+        assert f["traffic"].attrs["teleports"] == 0
+        veh = f["traffic/vehicles"][...]
+    classes = np.array([c.decode() for c in veh["class"]])
+    n = len(classes)
+    assert n >= 300  # 600 veh/h/lane x 3 lanes x 660 s = 330 inserted
+    for c, p in {"heavy_truck": 0.2, "light_truck": 0.3, "car": 0.5}.items():
+        # binomial: 4 standard deviations
+        assert abs((classes == c).sum() - p * n) < 4.0 * np.sqrt(n * p * (1 - p)), c
+    entered = veh[np.isfinite(veh["t_exit"])]
+    assert len(entered) > 0 and (entered["t_exit"] >= entered["t_enter"]).all()
+
+
+def test_same_seed_identical_other_seed_different(tmp_path) -> None:
+    def traj(seed: int, name: str) -> np.ndarray:
+        p = run_traffic(ring(duration=30.0, warmup=10.0, seed=seed), tmp_path / name, progress=False, figures=False)
+        with h5py.File(p) as f:
+            return f["traffic/trajectories"][...]
+
+    a, b, c = traj(5, "a.h5"), traj(5, "b.h5"), traj(6, "c.h5")
+    assert a.tobytes() == b.tobytes()
+    assert a.shape != c.shape or a.tobytes() != c.tobytes()
+
+
+def _sample(src: SumoTraffic, steps: int, sub: int) -> list:
+    frames = []
+    for _ in range(steps):
+        t0 = src.time
+        src.step()
+        for j in range(sub):
+            frames.append(src.frame_at(t0 + (j + 1) * src.traffic_step / sub))
+    return frames
+
+
+def test_interpolation_is_continuous_and_consistent_with_speed() -> None:
+    sc = ring(duration=60.0, warmup=0.0, seed=3)
+    sub = 50  # dt = 0.002 s inside the 0.1 s traffic step
+    import libsumo
+
+    with SumoTraffic(sc) as src:
+        for _ in range(300):
+            src.step()
+        # make sure lane changes happen inside the sampled window: ask two vehicles to change
+        # (SUMO performs them with its own lane-change model over --lanechange.duration)
+        info = src.vehicle_info()
+        for num in list(info)[:2]:
+            sid = info[num][1]
+            lane = libsumo.vehicle.getLaneIndex(sid)
+            libsumo.vehicle.changeLane(sid, 1 if lane != 1 else 0, 5.0)
+        frames = _sample(src, 400, sub)
+    dt = 0.1 / sub
+    ids = frames[0].ids
+    assert all(np.array_equal(f.ids, ids) for f in frames)
+    s = np.array([f.s for f in frames])
+    v = np.array([f.speed for f in frames])
+    y = np.array([f.y for f in frames])
+    L = 223.7
+    ds = np.diff(s, axis=0)
+    ds = np.mod(ds + L / 2, L) - L / 2  # unwrap the ring seam
+    assert (ds >= -1e-9).all(), "a vehicle moved backwards"
+    # no jumps: the step never exceeds what the top speed allows
+    assert ds.max() <= 31.0 * 1.3 * dt
+    # |ds/dt - v| small: the midpoint speed matches the secant to second order
+    vmid = 0.5 * (v[1:] + v[:-1])
+    assert np.abs(ds / dt - vmid).max() < 0.05
+    # speeds are continuous across traffic steps (C1 interpolation): no jump larger than a_max * dt
+    dv = np.abs(np.diff(v, axis=0))
+    assert dv.max() < 9.0 * dt * 1.01
+    # lateral motion is continuous (lane changes over --lanechange.duration), and some did happen
+    dy = np.abs(np.diff(y, axis=0))
+    assert dy.max() < 3.66 / 3.0 * dt * 2.0
+    lanes = np.array([f.lane for f in frames])
+    assert (np.diff(lanes, axis=0) != 0).any(), "no lane change: the lateral check saw nothing"
+
+
+def test_sublane_model_lateral_positions_continuous() -> None:
+    sc = make_scenario(run={"duration": "30.0", "warmup": "0.0", "seed": "2"},
+                       traffic={"density": "33.0", "sumo": '{ lane_change = "sublane" }'})
+    with SumoTraffic(sc) as src:
+        frames = _sample(src, 300, 10)
+    y = np.array([f.y for f in frames])
+    assert np.abs(np.diff(y, axis=0)).max() < 0.5
+    half = 3 * 3.66 / 2
+    assert (np.abs(y) < half).all()
+
+
+def test_second_simulation_in_process_is_a_clear_error() -> None:
+    sc = ring(duration=5.0, warmup=0.0)
+    with SumoTraffic(sc):
+        with pytest.raises(TrafficError, match="one simulation per process"):
+            SumoTraffic(sc).reset()
+    # after closing, a new one starts fine
+    with SumoTraffic(sc) as again:
+        again.step()
+        assert len(again.current) == 22
+
+
+def test_vtypes_come_from_the_vehicle_table() -> None:
+    sc = ring(duration=2.0, warmup=0.0)
+    import libsumo
+
+    with SumoTraffic(sc) as src:
+        for vid_num, (cname, sid) in src.vehicle_info().items():
+            t = library.traffic_type(cname)
+            assert libsumo.vehicle.getLength(sid) == pytest.approx(t.length)
+            assert libsumo.vehicle.getMaxSpeed(sid) == pytest.approx(t.max_speed)
+            assert libsumo.vehicle.getVehicleClass(sid) == t.vclass
