@@ -58,11 +58,19 @@ class Series:
         self.block = block
         self._buf: list[np.ndarray] = []
         self._n_buf = 0
+        self._dtype = ds.dtype  # h5py property look-ups are slow: cache them
+        self._ndim = ds.ndim
+        self._n_ds = ds.shape[0]
+
+    @property
+    def dtype(self) -> np.dtype:
+        """Element type of the dataset."""
+        return self._dtype
 
     def append(self, rows: np.ndarray) -> None:
         """Append rows (shape ``(k, *row_shape)`` or a single row)."""
-        rows = np.asarray(rows, dtype=self.ds.dtype)
-        if rows.ndim == self.ds.ndim - 1 or (self.ds.dtype.names and rows.ndim == 0):
+        rows = np.asarray(rows, dtype=self._dtype)
+        if rows.ndim == self._ndim - 1 or (self._dtype.names and rows.ndim == 0):
             rows = rows[None]
         if len(rows) == 0:
             return
@@ -76,14 +84,15 @@ class Series:
         if not self._buf:
             return
         data = np.concatenate(self._buf, axis=0)
-        n0 = self.ds.shape[0]
+        n0 = self._n_ds
         self.ds.resize(n0 + len(data), axis=0)
         self.ds[n0:] = data
+        self._n_ds = n0 + len(data)
         self._buf.clear()
         self._n_buf = 0
 
     def __len__(self) -> int:
-        return self.ds.shape[0] + self._n_buf
+        return self._n_ds + self._n_buf
 
 
 class ResultsWriter:
@@ -133,10 +142,12 @@ class ResultsWriter:
                block: int = 1024, attrs: dict[str, Any] | None = None) -> Series:
         """Create a dataset growing along axis 0 with rows of ``row_shape``."""
         chunk_rows = max(1, min(block, int(2**20 / max(1, int(np.prod(row_shape)) * np.dtype(dtype).itemsize))))
+        # an empty row dimension (no points selected, say) needs an unlimited maxshape to be chunked
+        maxshape = (None, *(d if d > 0 else None for d in row_shape))
+        chunks = (chunk_rows, *(max(1, d) for d in row_shape))
         ds = self.h5.create_dataset(
-            name, shape=(0, *row_shape), maxshape=(None, *row_shape), dtype=dtype,
-            chunks=(chunk_rows, *row_shape) if row_shape else (chunk_rows,), compression="gzip", compression_opts=4,
-            shuffle=True,
+            name, shape=(0, *row_shape), maxshape=maxshape, dtype=dtype, chunks=chunks, compression="gzip",
+            compression_opts=4, shuffle=True,
         )
         ds.attrs["units"] = units
         for k, v in (attrs or {}).items():

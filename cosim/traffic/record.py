@@ -30,8 +30,15 @@ from cosim.vehicles import library
 log = logging.getLogger(__name__)
 
 
+def class_length(name: str) -> float:
+    """Length of a vehicle class [m] (0 for the point-like verification models)."""
+    return library.traffic_type(name).length if name in library.CLASS_ORDER else 0.0
+
+
 def class_mass(name: str) -> float:
     """Gross mass of a library class [kg] from its dynamic model (NaN if it has none)."""
+    if name not in library.CLASS_ORDER:
+        return math.nan
     try:
         from cosim.vehicles.models import vehicle_model  # the vehicle-model issue provides it
 
@@ -86,8 +93,8 @@ class TrafficRecorder:
         self.source = source
         self.path = source.path
         self.t0 = t0
-        self.classes = tuple(library.CLASS_ORDER)
-        self._len = np.array([library.traffic_type(c).length for c in self.classes])
+        self.classes = tuple(getattr(source, "classes", library.CLASS_ORDER))
+        self._len = np.array([class_length(c) for c in self.classes])
         self._mass = np.array([class_mass(c) for c in self.classes])
         self.traj = None
         if trajectories:
@@ -110,7 +117,7 @@ class TrafficRecorder:
         t = frame.time - self.t0
         n = len(frame)
         if self.traj is not None and n:
-            rows = np.empty(n, dtype=self.traj.ds.dtype)
+            rows = np.empty(n, dtype=self.traj.dtype)
             rows["time"] = t
             rows["vehicle"] = frame.ids
             rows["x"] = frame.s

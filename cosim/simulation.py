@@ -1,0 +1,496 @@
+"""The lockstep loop of ``cosim run`` (DESIGN section 6).
+
+::
+
+    traffic.reset(); warm-up (traffic only)
+    static equilibrium of bridge + vehicles present          (no start-up transient)
+    for k = 1 .. n_steps:                                    t = k dt (never accumulated)
+        step the traffic when t passes its clock             (SUMO 0.1 s, CA 1 s)
+        frame = traffic.frame_at(t)                          (interpolated inside the step)
+        sync vehicles: new ids enter at static equilibrium on the road under them; gone ids leave
+        contacts -> modal values, slopes and roughness under every wheel
+        Newmark step of [modes + all vehicle DOFs]           (cosim.integrator)
+        recorders.sample(k)
+
+Traffic is one-way coupled (the bridge does not change how people drive).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cosim import seeds
+from cosim.config import VERIFICATION_MODELS, Scenario
+from cosim.errors import ConfigError, DivergenceError
+from cosim.integrator import CoupledIntegrator, StepResult
+from cosim.interaction import ContactState, DeckContact
+from cosim.traffic import make_source, road_path
+from cosim.traffic.base import TrafficFrame, TrafficSource
+from cosim.vehicles.models import VehicleModel, vehicle_model
+
+log = logging.getLogger(__name__)
+
+
+# ---------------------------------------------------------------------------
+# vehicles present <-> traffic frame
+# ---------------------------------------------------------------------------
+
+
+class Fleet:
+    """Keeps the integrator's vehicle blocks in step with the traffic frames.
+
+    Parameters
+    ----------
+    integrator
+        The coupled integrator.
+    contact
+        Deck/roughness evaluation at the contacts.
+    key_of
+        ``(vehicle id, class name) -> (block key, model factory)``.
+    """
+
+    def __init__(self, integrator: CoupledIntegrator, contact: DeckContact, key_of: Any) -> None:
+        self.integrator = integrator
+        self.contact = contact
+        self.key_of = key_of
+        self._ids: np.ndarray | None = None
+        self._rows: dict[str, np.ndarray] = {}
+        self._keys: dict[int, str] = {}
+        self.entered = 0
+        self.left = 0
+
+    def sync(self, frame: TrafficFrame) -> None:
+        """Add the vehicles new in ``frame`` (at static equilibrium) and drop those gone."""
+        if self._ids is not None and np.array_equal(frame.ids, self._ids):
+            return
+        ids = frame.ids
+        where = {int(v): i for i, v in enumerate(ids.tolist())}
+        names = frame.classes
+        for i, vid in enumerate(ids.tolist()):
+            if vid not in self._keys:
+                key, factory = self.key_of(vid, names[frame.cls[i]])
+                self.integrator.block(key, factory())
+                self._keys[vid] = key
+        # remove vehicles that left
+        for key, b in self.integrator.blocks.items():
+            if b.count:
+                keep = np.array([int(v) in where for v in b.ids.tolist()], bool)
+                if not keep.all():
+                    self.left += int((~keep).sum())
+                    b.remove(keep)
+        # add new vehicles
+        present = {key: set(b.ids.tolist()) for key, b in self.integrator.blocks.items()}
+        new: dict[str, list[int]] = {}
+        for vid in ids.tolist():
+            key = self._keys[vid]
+            if vid not in present[key]:
+                new.setdefault(key, []).append(vid)
+        for key, vids in new.items():
+            b = self.integrator.blocks[key]
+            rows = np.array([where[v] for v in vids])
+            st = self.contact.evaluate(b.table, frame.s[rows], frame.y[rows], frame.speed[rows])
+            b.add(np.array(vids, np.int64), st.r)
+            self.entered += len(vids)
+        self._rows = {
+            key: np.array([where[int(v)] for v in b.ids.tolist()], np.intp)
+            for key, b in self.integrator.blocks.items() if b.count
+        }
+        self._ids = ids.copy()
+
+    def states(self, frame: TrafficFrame) -> dict[str, ContactState]:
+        """Contact states of every block at the frame's time."""
+        out = {}
+        for key, rows in self._rows.items():
+            b = self.integrator.blocks[key]
+            out[key] = self.contact.evaluate(b.table, frame.s[rows], frame.y[rows], frame.speed[rows])
+        return out
+
+
+def _model_factory(scenario: Scenario, source: TrafficSource):
+    """``key_of(id, class name)`` for the fleet: library classes by class, listed vehicles one by one."""
+    cache: dict[str, VehicleModel] = {}
+
+    def library(name: str) -> VehicleModel:
+        if name not in cache:
+            cache[name] = vehicle_model(name)
+        return cache[name]
+
+    if scenario.traffic.source == "listed":
+        def key_of(vid: int, cname: str):
+            spec = source.spec(vid)  # type: ignore[attr-defined]
+            return f"listed.{vid}", lambda: vehicle_model(spec)
+    else:
+        def key_of(vid: int, cname: str):
+            return cname, lambda: library(cname)
+    return key_of
+
+
+# ---------------------------------------------------------------------------
+# recorders
+# ---------------------------------------------------------------------------
+
+
+def representative_nodes(modal) -> tuple[np.ndarray, np.ndarray]:
+    """Default nodes and elements with full histories: the report's for the prototype,
+    otherwise the centreline nodes and elements nearest to each span's middle."""
+    mesh = modal.mesh
+    ids = np.asarray(mesh.node_ids)
+    if 1102 in ids and mesh.n_columns == 76 and mesh.n_rows == 24:
+        return np.array([1077, 1102, 1127]), np.array([1062, 1087, 1112])
+    xyz = np.asarray(mesh.node_xyz)
+    gx = np.asarray(mesh.grid_x)
+    ymid = 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])
+    supports = getattr(modal, "support_x", None)
+    spans = np.asarray(supports) if supports is not None else np.array([gx[0], gx[-1]])
+    mids = 0.5 * (spans[1:] + spans[:-1])
+    nodes = [int(ids[np.argmin((xyz[:, 0] - x) ** 2 + (xyz[:, 1] - ymid) ** 2)]) for x in mids]
+    enodes = np.asarray(mesh.element_nodes)
+    idx = {int(n): i for i, n in enumerate(ids.tolist())}
+    centres = np.array([[xyz[idx[int(n)]] for n in row] for row in enodes]).mean(axis=1)
+    elems = [int(np.asarray(mesh.element_ids)[np.argmin((centres[:, 0] - x) ** 2 + (centres[:, 1] - ymid) ** 2)])
+             for x in mids]
+    return np.array(sorted(set(nodes))), np.array(sorted(set(elems)))
+
+
+@dataclass
+class OutputSampler:
+    """Samples at the output rate by linear interpolation between structural steps."""
+
+    every: float  # output interval in structural steps (may be fractional)
+    next_j: int = 0
+
+    def due(self, k: int) -> list[tuple[int, float]]:
+        """Output samples j with time in (k-1, k] steps, with the weight alpha of step k."""
+        out = []
+        while self.next_j * self.every <= k + 1e-9:
+            kj = self.next_j * self.every
+            alpha = 1.0 - (k - kj) if k > 0 else 1.0
+            out.append((self.next_j, min(max(alpha, 0.0), 1.0)))
+            self.next_j += 1
+        return out
+
+
+class ResponseRecorder:
+    """Modal coordinates, selected node and point displacements, vehicle contact forces.
+
+    Parameters
+    ----------
+    writer
+        The results writer.
+    modal
+        The modal model.
+    nodes
+        Node ids with histories.
+    points
+        (p, 2) deck points [m] with histories (deck coordinates).
+    vehicles
+        Vehicle ids whose contact forces are stored.
+    n_wheels
+        Largest number of wheels of a stored vehicle.
+    """
+
+    def __init__(self, writer, modal, nodes: np.ndarray, points: np.ndarray, vehicles: np.ndarray,
+                 n_wheels: int) -> None:
+        self.modal = modal
+        m = modal.n_modes
+        self.time = writer.series("time", (), "s")
+        self.q = writer.series("modal/q", (m,), "kg^0.5 m (mass-normalised modal coordinate)")
+        mesh = modal.mesh
+        self.node_idx = mesh.node_index(np.asarray(nodes)) if len(nodes) else np.zeros(0, np.intp)
+        writer.array("nodes/ids", np.asarray(nodes, np.int64), "-")
+        # vertical (uz), lateral (uy), torsional (rx) per unit modal coordinate: (n, 3, m)
+        shapes = np.asarray(modal.shapes)
+        self.node_phi = shapes[self.node_idx][:, [2, 1, 3], :] if len(nodes) else np.zeros((0, 3, m))
+        self.disp = writer.series("nodes/displacement", (len(nodes), 3), "m, m, rad",
+                                  attrs={"components": ["vertical", "lateral", "torsional"]})
+        self.points = np.asarray(points, float).reshape(-1, 2)
+        writer.array("points/xy", self.points, "m")
+        if len(self.points):
+            sh = modal.shape_at(self.points[:, 0], self.points[:, 1])
+            self.point_phi = np.stack([sh.w, sh.v, sh.rx], axis=1)  # (p, 3, m)
+        else:
+            self.point_phi = np.zeros((0, 3, m))
+        self.pdisp = writer.series("points/displacement", (len(self.points), 3), "m, m, rad",
+                                   attrs={"components": ["vertical", "lateral", "torsional"]})
+        self.veh_ids = np.asarray(vehicles, np.int64)
+        writer.array("vehicles/ids", self.veh_ids, "-")
+        self.n_wheels = n_wheels
+        self.force = writer.series("vehicles/contact_force", (len(self.veh_ids), n_wheels), "N",
+                                   attrs={"description": "vertical tyre force on the road per wheel, + downward; "
+                                                         "NaN when the vehicle is not on the path"})
+        self._q_prev: np.ndarray | None = None
+        self._f_prev: np.ndarray | None = None
+        self.extreme = np.zeros((len(nodes), 3))
+        self.extreme_time = np.zeros((len(nodes), 3))
+
+    def forces_of(self, fleet: Fleet, result: StepResult) -> np.ndarray:
+        """Vertical wheel forces of the stored vehicles (NaN when absent)."""
+        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        if not len(self.veh_ids):
+            return out
+        want = {int(v): i for i, v in enumerate(self.veh_ids.tolist())}
+        blocks = [b for b in fleet.integrator.blocks.values() if b.count]
+        for b, P in zip(blocks, result.contact_force):
+            for row, vid in enumerate(b.ids.tolist()):
+                i = want.get(int(vid))
+                if i is not None:
+                    vert = b.table.vertical
+                    f = P[row][vert]
+                    out[i, : len(f)] = f
+        return out
+
+    def sample(self, t: float, q: np.ndarray, forces: np.ndarray, alpha: float) -> None:
+        """Record one output sample: ``alpha`` weights the current step against the previous one."""
+        if self._q_prev is not None and alpha < 1.0:
+            q = (1.0 - alpha) * self._q_prev + alpha * q
+            forces = (1.0 - alpha) * self._f_prev + alpha * forces
+        self.time.append(np.array(t))
+        self.q.append(q[None])
+        d = self.node_phi @ q
+        self.disp.append(d[None])
+        upd = np.abs(d) > np.abs(self.extreme)
+        self.extreme = np.where(upd, d, self.extreme)
+        self.extreme_time = np.where(upd, t, self.extreme_time)
+        self.pdisp.append((self.point_phi @ q)[None])
+        self.force.append(forces[None])
+
+    def remember(self, q: np.ndarray, forces: np.ndarray) -> None:
+        """Keep the state of the step just finished (for interpolating the next samples)."""
+        self._q_prev = q.copy()
+        self._f_prev = forces.copy()
+
+
+# ---------------------------------------------------------------------------
+# the run
+# ---------------------------------------------------------------------------
+
+
+def _bridge_datasets(writer, modal) -> None:
+    mesh = modal.mesh
+    writer.array("bridge/frequencies", modal.frequencies, "Hz")
+    writer.array("bridge/damping", modal.damping, "-")
+    writer.array("bridge/participation", modal.participation, "kg^0.5, kg^0.5 m (Ux Uy Uz Rx Ry Rz)")
+    writer.array("bridge/mode_kind", np.array(modal.mode_kind, dtype="S16"), "-")
+    writer.array("bridge/deck/node_ids", mesh.node_ids, "-")
+    writer.array("bridge/deck/node_xyz", mesh.node_xyz, "m")
+    writer.array("bridge/deck/element_ids", mesh.element_ids, "-")
+    writer.array("bridge/deck/element_nodes", mesh.element_nodes, "-")
+    writer.array("bridge/deck/grid_x", mesh.grid_x, "m")
+    writer.array("bridge/deck/grid_y", mesh.grid_y, "m")
+    writer.set_attrs("bridge", kind=modal.kind, source=modal.source, n_modes=modal.n_modes)
+
+
+def _selected_vehicles(scenario: Scenario, source: TrafficSource) -> np.ndarray:
+    """Vehicles whose contact forces are stored: every listed vehicle, else the first of each class."""
+    if scenario.traffic.source == "listed":
+        return np.arange(len(scenario.traffic.vehicles), dtype=np.int64)
+    frame = source.current  # type: ignore[attr-defined]
+    out = []
+    for c in np.unique(frame.cls):
+        out.append(int(frame.ids[frame.cls == c].min()))
+    return np.array(sorted(out), np.int64)
+
+
+def prepare(scenario: Scenario):
+    """Everything a run needs before the first step: modes, road, traffic source.
+
+    Bad input is found here (before any long work) and raised as ConfigError.
+    """
+    from cosim.bridge.modal import modal_model_from_config
+    from cosim.road import RoadProfile
+
+    modal = modal_model_from_config(scenario.bridge, scenario.base_dir)
+    path = road_path(scenario)
+    if abs(path.bridge - float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0])) > 1e-6:
+        path = type(path)(approach=path.approach, bridge=float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0]),
+                          exit=path.exit, lanes=path.lanes, lane_width=path.lane_width, periodic=path.periodic)
+    width = float(modal.mesh.grid_y[-1] - modal.mesh.grid_y[0])
+    if modal.kind == "plate" and path.lanes * path.lane_width > width + 1e-9:
+        raise ConfigError(scenario.source, "traffic.lanes", scenario.traffic.lanes,
+                          f"{path.lanes} lanes of {path.lane_width} m do not fit on the {width:.2f} m deck")
+    road = RoadProfile.from_config(scenario.road, path, seeds.generator(scenario.run.seed, "road"))
+    if road.phi0 == 0.0:
+        road = None
+    nodes = scenario.output.nodes
+    elements = scenario.output.elements
+    rep_nodes, rep_elems = representative_nodes(modal)
+    nodes = rep_nodes if nodes is None else np.asarray(nodes)
+    elements = rep_elems if elements is None else np.asarray(elements)
+    known = set(np.asarray(modal.mesh.node_ids).tolist())
+    for n in np.asarray(nodes).tolist():
+        if n not in known:
+            raise ConfigError(scenario.source, "output.nodes", n, f"no such deck node (1 .. {max(known)})")
+    known_e = set(np.asarray(modal.mesh.element_ids).tolist())
+    for e in np.asarray(elements).tolist():
+        if e not in known_e:
+            raise ConfigError(scenario.source, "output.elements", e, f"no such deck element (1 .. {max(known_e)})")
+    for m in {v.model for v in scenario.traffic.vehicles}:
+        vehicle_model(m if m not in VERIFICATION_MODELS else m)
+    return modal, path, road, np.asarray(nodes), np.asarray(elements)
+
+
+def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bool = False, progress: bool = True,
+                   figures: bool | None = None, report: bool = True) -> Path:
+    """Run the coupled bridge-traffic simulation of a scenario and write its results file.
+
+    Parameters
+    ----------
+    scenario
+        The validated scenario.
+    output
+        Results file (default ``run.output``).
+    overwrite
+        Replace an existing results file.
+    progress
+        Show a progress bar.
+    figures
+        Write figures (default ``output.figures``).
+    report
+        Write the HTML report (when available).
+
+    Returns
+    -------
+    Path
+        The results file.
+    """
+    from cosim.h5writer import ResultsWriter
+    from cosim.traffic.record import TrafficRecorder
+
+    t_wall = time.perf_counter()
+    out = Path(output or scenario.run.output)
+    if out.exists() and not overwrite:
+        from cosim.h5writer import OutputExistsError
+
+        raise OutputExistsError(f"{out} exists; pass --overwrite to replace it")
+    modal, path, road, nodes, elements = prepare(scenario)
+    dt = scenario.run.dt
+    n_steps = int(round(scenario.run.duration / dt))
+    source = make_source(scenario)
+    source.path = path  # the bridge length of the modal model
+    attrs = {
+        "seed": scenario.run.seed, "dt": dt, "traffic_step": scenario.traffic.step, "warmup": scenario.run.warmup,
+        "duration": scenario.run.duration, "kind": "cosim", "traffic_source": scenario.traffic.source,
+        "name": scenario.run.name, "n_modes": modal.n_modes,
+        "roughness_phi0": road.phi0 if road is not None else 0.0,
+        "roughness_label": road.label if road is not None else "none",
+    }
+    if scenario.traffic.source == "sumo":
+        from sumo_net.network import sumo_version
+
+        attrs["sumo_version"] = sumo_version()
+        attrs["sumo_seed"] = seeds.sumo_seed(scenario.run.seed)
+    writer = ResultsWriter(out, scenario.text, attrs, overwrite=overwrite)
+    try:
+        _bridge_datasets(writer, modal)
+        integ = CoupledIntegrator(modal.omega, modal.damping, dt)
+        contact = DeckContact(modal, path, road)
+        fleet = Fleet(integ, contact, _model_factory(scenario, source))
+        source.reset()
+        every = int(round(scenario.traffic.step / dt))
+        n_warm = int(round(scenario.run.warmup / scenario.traffic.step))
+        for _ in tqdm(range(n_warm), desc="warm-up", unit="step", disable=not progress, leave=False):
+            source.step()
+        t0 = source.time
+        frame = source.frame_at(t0)
+        fleet.sync(frame)
+        integ.static_solve(fleet.states(frame))
+        traffic_rec = TrafficRecorder(writer, source, t0=t0, trajectories=scenario.output.trajectories)
+        traffic_rec.record(source.current if hasattr(source, "current") else frame)
+        sel = _selected_vehicles(scenario, source)
+        nw = 1
+        for b in integ.blocks.values():
+            nw = max(nw, b.table.n_wheels)
+        points = np.asarray(scenario.output.points, float).reshape(-1, 2)
+        rec = ResponseRecorder(writer, modal, nodes, points, sel, nw)
+        sampler = OutputSampler(every=1.0 / (scenario.output.rate * dt))
+        zero_forces = np.full((len(sel), nw), np.nan)
+        result = StepResult([], [])
+        for j, alpha in sampler.due(0):
+            rec.sample(0.0, integ.q, zero_forces, 1.0)
+        rec.remember(integ.q, zero_forces)
+        timers = np.zeros(4)  # traffic, contact, solve, recorders
+        e_ref = max(integ.bridge_energy(), 1e-12)
+        bar = tqdm(total=n_steps, desc="cosim", unit="step", disable=not progress, leave=False, mininterval=0.5)
+        for k in range(1, n_steps + 1):
+            t = t0 + k * dt
+            c0 = time.perf_counter()
+            if t > source.time + 1e-9 * max(1.0, t):
+                source.step()
+                traffic_rec.record(source.current if hasattr(source, "current") else source.frame_at(source.time))
+            frame = source.frame_at(t)
+            c1 = time.perf_counter()
+            fleet.sync(frame)
+            states = fleet.states(frame)
+            c2 = time.perf_counter()
+            result = integ.step(states)
+            c3 = time.perf_counter()
+            due = sampler.due(k)
+            if due or k % 1000 == 0:
+                forces = rec.forces_of(fleet, result)
+                for j, alpha in due:
+                    rec.sample(j / scenario.output.rate, integ.q, forces, alpha)
+                rec.remember(integ.q, forces)
+                if k % 1000 == 0:
+                    integ.check_finite(k, k * dt)
+                    e = integ.bridge_energy()
+                    if k * dt <= 1.0:
+                        e_ref = max(e_ref, e)
+                    elif e > 1e8 * e_ref:
+                        raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {k}, t = {k * dt:.4f} s")
+            elif sampler.next_j * sampler.every < k + 1 + 1e-9:
+                rec.remember(integ.q, rec.forces_of(fleet, result))
+            c4 = time.perf_counter()
+            timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
+            if k % 500 == 0:
+                bar.update(500)
+        bar.close()
+        integ.check_finite(n_steps, n_steps * dt)
+        traffic_rec.finish(scenario.run.duration)
+        wall = time.perf_counter() - t_wall
+        us = timers / max(1, n_steps) * 1e6
+        summary = {
+            "realtime_factor": scenario.run.duration / max(wall, 1e-12),
+            "us_per_step_traffic": us[0], "us_per_step_contact": us[1], "us_per_step_solve": us[2],
+            "us_per_step_recorders": us[3], "vehicles_entered": fleet.entered, "vehicles_left": fleet.left,
+        }
+        writer.set_attrs("/", **summary)
+        writer.array("envelopes/node_extreme", rec.extreme, "m, m, rad")
+        writer.array("envelopes/node_extreme_time", rec.extreme_time, "s")
+    except BaseException as exc:
+        writer.fail(exc)
+        source.close()
+        raise
+    source.close()
+    path_out = writer.finish()
+    _print_summary(scenario, path_out, nodes, rec, wall, summary)
+    if scenario.output.figures if figures is None else figures:
+        try:
+            from cosim.plots import run_figures
+
+            run_figures(path_out, path_out.parent / f"{path_out.stem}_figures")
+        except ImportError:  # pragma: no cover
+            pass
+    return path_out
+
+
+def _print_summary(scenario: Scenario, path: Path, nodes: np.ndarray, rec: ResponseRecorder, wall: float,
+                   summary: dict[str, float]) -> None:
+    log.info("run %s: %.1f s simulated in %.1f s wall (real-time factor %.2f)", scenario.run.name,
+             scenario.run.duration, wall, summary["realtime_factor"])
+    for i, n in enumerate(np.asarray(nodes).tolist()):
+        v, lat, tor = rec.extreme[i]
+        log.info("node %d: extreme vertical %.3e m, lateral %.3e m, torsional %.3e rad", n, v, lat, tor)
+    log.info("per step: traffic %.1f us, contact %.1f us, solve %.1f us, recorders %.1f us",
+             summary["us_per_step_traffic"], summary["us_per_step_contact"], summary["us_per_step_solve"],
+             summary["us_per_step_recorders"])
+    if math.isfinite(summary["realtime_factor"]):
+        print(f"{scenario.run.name}: {scenario.run.duration:g} s simulated, wall {wall:.1f} s, "
+              f"real-time factor {summary['realtime_factor']:.2f}")

@@ -1,0 +1,108 @@
+"""Explicitly listed vehicles at constant speed (``traffic.source = "listed"``).
+
+For verification and simple studies: every ``[[traffic.vehicles]]`` entry is one
+vehicle whose front axle is at ``position`` [m from the bridge start] at time
+``enter`` [s] and which moves at constant ``speed`` [m/s] in its lane (plus
+``offset`` to the left).  The vehicle exists from ``enter`` until its rear has
+left the exit road.  Positions are exact at any time (no interpolation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.config import VERIFICATION_MODELS, ListedVehicle, Scenario
+from cosim.traffic.base import RoadPath, TrafficFrame
+from cosim.vehicles.library import CLASS_ORDER
+
+LISTED_CLASSES: tuple[str, ...] = CLASS_ORDER + VERIFICATION_MODELS
+"""Class names of listed vehicles: the library classes and the verification models."""
+
+
+def _front_overhang(model: str) -> tuple[float, float]:
+    """(front bumper to front axle [m], vehicle length [m]) of a listed model."""
+    if model in VERIFICATION_MODELS:
+        return 0.0, 0.0
+    from cosim.vehicles.models import vehicle_model
+
+    vm = vehicle_model(model)
+    return float(np.min(vm.wheel_x)), float(vm.length)
+
+
+@dataclass
+class ListedTraffic:
+    """A :class:`~cosim.traffic.base.TrafficSource` of explicitly listed vehicles.
+
+    Parameters
+    ----------
+    path
+        The (open) road path.
+    vehicles
+        The listed vehicles.
+    traffic_step
+        Step of :meth:`step` [s] (positions are exact in between).
+    """
+
+    path: RoadPath
+    vehicles: tuple[ListedVehicle, ...]
+    traffic_step: float = 0.1
+
+    def __post_init__(self) -> None:
+        self.classes = LISTED_CLASSES
+        geo = [_front_overhang(v.model) for v in self.vehicles]
+        self._overhang = np.array([g[0] for g in geo])
+        self._length = np.array([g[1] for g in geo])
+        self._pos = np.array([v.position for v in self.vehicles])
+        self._speed = np.array([v.speed for v in self.vehicles])
+        self._enter = np.array([v.enter for v in self.vehicles])
+        self._cls = np.array([self.classes.index(v.model) for v in self.vehicles], dtype=np.int16)
+        self._lane = np.array([v.lane for v in self.vehicles], dtype=np.int16)
+        self._y = self.path.lane_center(self._lane) + np.array([v.offset for v in self.vehicles])
+        self._k = 0
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> "ListedTraffic":
+        """The listed vehicles of a scenario on its open path."""
+        from cosim.traffic import road_path
+
+        return cls(road_path(scenario), scenario.traffic.vehicles, scenario.traffic.step)
+
+    def reset(self) -> None:
+        """Back to time 0."""
+        self._k = 0
+
+    def step(self) -> None:
+        """Advance the clock by one traffic step."""
+        self._k += 1
+
+    @property
+    def time(self) -> float:
+        """Current traffic time [s]."""
+        return self._k * self.traffic_step
+
+    def frame_at(self, t: float) -> TrafficFrame:
+        """Exact positions at time ``t`` [s]."""
+        s = self._pos + self._overhang + self._speed * (t - self._enter)
+        present = (t >= self._enter - 1e-12) & (s - self._length <= self.path.s_max)
+        idx = np.flatnonzero(present)
+        zeros = np.zeros(len(idx))
+        return TrafficFrame(t, idx, self._cls[idx], s[idx], self._y[idx], self._lane[idx], self._speed[idx], zeros,
+                            self.classes)
+
+    @property
+    def current(self) -> TrafficFrame:
+        """The frame at the current traffic time."""
+        return self.frame_at(self.time)
+
+    def vehicle_info(self) -> dict[int, tuple[str, str]]:
+        """``{id: (model, "listed.<i>")}``."""
+        return {i: (v.model, f"listed.{i}") for i, v in enumerate(self.vehicles)}
+
+    def spec(self, vehicle_id: int) -> ListedVehicle:
+        """The scenario entry of a listed vehicle (weight, stiffness, ...)."""
+        return self.vehicles[vehicle_id]
+
+    def close(self) -> None:
+        """Nothing to release."""
