@@ -1,0 +1,281 @@
+"""Cellular-automaton traffic on the roadway-bridge-roadway ring (``traffic.source = "ca"``).
+
+:class:`CATraffic` runs the :mod:`ca_reference` automaton on one ring per lane
+and serves :class:`~cosim.traffic.base.TrafficFrame` s at any time, following the
+:class:`~cosim.traffic.base.TrafficSource` protocol.
+
+Geometry
+    The ring has ``L = round(path.length / cell_length)`` cells (the prototype
+    path 75 + 73.7 + 75 = 223.7 m gives 30 cells).  So that the ring closes
+    exactly on the path, cells are mapped to metres with
+    ``scale = path.length / L`` (7.4567 m for the prototype, not 7.5 m): the
+    front bumper of a vehicle whose front is in cell ``x`` is at the front edge
+    of that cell, ``s = wrap(-approach + (x + 1) * scale)``.  CA speeds map to
+    ``v * scale / 1 s`` (vmax = 4 cells/step is 29.83 m/s on the prototype ring).
+
+Time
+    One CA update per 1 s traffic step.  At :meth:`CATraffic.reset` the CA is
+    placed at random (exact type counts by the largest-remainder method, speeds
+    0) and an internal warm-up of ``warmup_steps`` (default 300) updates is
+    discarded; the traffic clock then reads 0.  The automaton runs one update
+    ahead of the clock so that the interpolation below is local.
+
+Longitudinal interpolation
+    Between updates the unwrapped front position is a cubic Hermite polynomial
+    through the CA positions ``X_k`` at the update instants.  The node slope is
+    the centred difference limited for monotonicity,
+    ``m_k = min((X_{k+1} - X_{k-1}) / 2, 3 min(X_k - X_{k-1}, X_{k+1} - X_k))``,
+    so ``alpha, beta = m / (X_{k+1} - X_k)`` stay in ``[0, 3]`` (de Boor-Swartz
+    box, sufficient for a monotone cubic): no backward motion, and position and
+    speed are continuous (C1) across updates; a vehicle that stands in an
+    update has zero speed at both ends of it.  The acceleration is piecewise
+    linear (it jumps at updates, as the CA's speed does).  Positions are
+    unwrapped across the ring seam, interpolated, and wrapped back with
+    :meth:`RoadPath.wrap`.
+
+Lateral motion
+    A lane change made in the update from ``k`` to ``k + 1`` starts at ``t_k``;
+    ``y`` follows the cubic Hermite from ``(y(t_k), y'(t_k))`` to the new lane
+    centre with zero lateral speed after ``lane_change_duration`` (3 s by
+    default; the smoothstep ``3u^2 - 2u^3`` when starting at rest), so ``y`` is
+    C1 even when a vehicle changes again before it has finished.  ``lane`` is
+    the target lane from ``t_k`` on.
+
+Ids are ``0 .. N-1`` in order of creation (the CA never creates or removes a
+vehicle); source ids are ``"ca.<id>"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ca_reference import CAError, CAModel, CAParams, VehicleType
+from cosim.errors import ConfigError
+from cosim.traffic.base import RoadPath, TrafficFrame
+from cosim.vehicles.library import CLASS_ORDER
+
+if TYPE_CHECKING:
+    from cosim.config import Scenario, TrafficConfig
+
+log = logging.getLogger(__name__)
+
+_TOL = 1e-9
+
+
+def _limited_slope(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Monotone node slope from three consecutive positions [m per step]."""
+    d0 = b - a
+    d1 = c - b
+    return np.minimum(0.5 * (d0 + d1), 3.0 * np.minimum(d0, d1))
+
+
+class CATraffic:
+    """Cellular-automaton traffic source on a periodic roadway-bridge-roadway path.
+
+    Parameters
+    ----------
+    path
+        The ring geometry (must be periodic, ``path.lanes == traffic.lanes``).
+    traffic
+        ``[traffic]`` settings: density [veh/km/lane], composition, ``ca`` table.
+    seed_or_generator
+        An int seed, a ``numpy.random.Generator`` (one integer seed is drawn from
+        it at construction, so :meth:`reset` restarts identically) or None.
+    warmup_steps
+        CA updates discarded at :meth:`reset` (>= 0; default 300).
+
+    Notes
+    -----
+    The number of vehicles is ``N = round(density * path.length / 1000 * lanes)``
+    (22 for the prototype at 33 veh/km/lane, i.e. 32.8 veh/km/lane), split over
+    the lanes as evenly as possible.
+    """
+
+    traffic_step: float = 1.0
+
+    def __init__(
+        self,
+        path: RoadPath,
+        traffic: "TrafficConfig",
+        seed_or_generator: int | np.random.Generator | None = None,
+        warmup_steps: int = 300,
+    ) -> None:
+        if not path.periodic:
+            raise ConfigError(None, "traffic.boundary", "open", 'the CA runs on a periodic ring: use boundary = "periodic"')
+        if path.lanes != traffic.lanes:
+            raise ConfigError(None, "traffic.lanes", traffic.lanes, f"the road path has {path.lanes} lanes")
+        if abs(traffic.step - 1.0) > 1e-12:
+            raise ConfigError(None, "traffic.step", traffic.step, "the CA runs at a 1 s step: set traffic.step = 1.0")
+        if traffic.density is None:
+            raise ConfigError(None, "traffic.density", None, "the CA ring needs a density [veh/km/lane]")
+        if warmup_steps < 0:
+            raise ConfigError(None, "warmup_steps", warmup_steps, "must be >= 0")
+        self.path = path
+        self.traffic = traffic
+        ca = traffic.ca
+        self.lane_change_duration = float(ca.lane_change_duration)
+        self.cells = int(round(path.length / ca.cell_length))
+        if self.cells < 2:
+            raise ConfigError(None, "traffic.ca.cell_length", ca.cell_length, f"the {path.length} m path has < 2 cells")
+        self.scale = path.length / self.cells
+        self.class_names = tuple(c for c in CLASS_ORDER if traffic.composition.get(c, 0.0) > 0.0)
+        unknown = [c for c in traffic.composition if c not in CLASS_ORDER]
+        if unknown:
+            raise ConfigError(None, f"traffic.composition.{unknown[0]}", traffic.composition[unknown[0]],
+                              f"unknown vehicle class; known: {', '.join(CLASS_ORDER)}")
+        types = []
+        for c in self.class_names:
+            row = ca.types.get(c)
+            if row is None:
+                raise ConfigError(None, f"traffic.ca.types.{c}", None, "the CA type table has no row for this class")
+            types.append(VehicleType(c, row.cells, row.vmax, row.p))
+        self._shares = np.array([traffic.composition[c] for c in self.class_names], dtype=float)
+        self._codes = np.array([CLASS_ORDER.index(c) for c in self.class_names], dtype=np.int16)
+        self.params = CAParams(cells=self.cells, lanes=path.lanes, types=tuple(types), p_change=ca.p_change)
+        self.n_total = int(round(traffic.density * path.length / 1000.0 * path.lanes))
+        self.warmup_steps = int(warmup_steps)
+        if isinstance(seed_or_generator, np.random.Generator):
+            self._seed = int(seed_or_generator.integers(0, 2**63 - 1))
+        elif seed_or_generator is None:
+            self._seed = int(np.random.SeedSequence().entropy % (2**63))
+        else:
+            self._seed = int(seed_or_generator)
+        self.reset()
+
+    @classmethod
+    def from_scenario(cls, scenario: "Scenario", rng: int | np.random.Generator | None = None) -> "CATraffic":
+        """Build the CA traffic of a :class:`~cosim.config.Scenario` (its road path and ``[traffic]``)."""
+        from cosim.traffic import road_path
+
+        path = dataclasses.replace(road_path(scenario), periodic=True)
+        return cls(path, scenario.traffic, rng)
+
+    # ----------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Place the vehicles at random, discard the warm-up, set the clock to 0."""
+        self.model = CAModel(self.params, np.random.default_rng(self._seed))
+        try:
+            self.model.init_random(n_total=self.n_total, shares=self._shares)
+        except CAError as exc:
+            raise ConfigError(None, "traffic.density", self.traffic.density,
+                              f"{self.n_total} vehicles do not fit on the CA ring: {exc.message}") from None
+        self.model.run(self.warmup_steps, record=False)
+        n = self.model.n_vehicles
+        self._u = np.zeros((4, n))  # unwrapped front cell at times t-2, t-1, t, t+1
+        self._lane = np.zeros((4, n), dtype=np.int16)
+        snap = self.model.by_ident()
+        self._x0 = snap["x"] - snap["odo"]  # front cell at placement (unwrapped origin)
+        self._typ = snap["typ"]
+        self._store(3, snap)
+        for k in range(3):
+            self._shift_and_advance()
+        self._step_count = 0
+        self._lc_t0 = np.full(n, -math.inf)
+        self._lc_y0 = self.path.lane_center(self._lane[1])
+        self._lc_vy0 = np.zeros(n)
+        self._lc_y1 = self._lc_y0.copy()
+        self._prepare_interval()
+        self._ids = np.arange(n, dtype=np.int64)
+        self._cls = self._codes[self._typ]
+
+    def _store(self, k: int, snap: dict[str, np.ndarray]) -> None:
+        self._u[k] = self._x0 + snap["odo"]
+        self._lane[k] = snap["lane"]
+
+    def _shift_and_advance(self) -> None:
+        self._u[:3] = self._u[1:]
+        self._lane[:3] = self._lane[1:]
+        self.model.step()
+        self._store(3, self.model.by_ident())
+
+    def _prepare_interval(self) -> None:
+        """Cubic coefficients on [time - 1, time] and lane changes starting at time - 1."""
+        X = self.path.s_min + (self._u + 1.0) * self.scale  # unwrapped front bumper [m]
+        p0, p1 = X[1], X[2]
+        m0 = _limited_slope(X[0], X[1], X[2])
+        m1 = _limited_slope(X[1], X[2], X[3])
+        self._c = np.stack([p0, m0, 3.0 * (p1 - p0) - 2.0 * m0 - m1, 2.0 * (p0 - p1) + m0 + m1])
+        t_s = self.time - self.traffic_step
+        changed = np.flatnonzero(self._lane[2] != self._lane[1])
+        if changed.size:
+            y, vy = self._lateral(t_s)
+            self._lc_t0[changed] = t_s
+            self._lc_y0[changed] = y[changed]
+            self._lc_vy0[changed] = vy[changed]
+            self._lc_y1[changed] = self.path.lane_center(self._lane[2, changed])
+
+    def _lateral(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Lateral position [m] and speed [m/s] of every vehicle at time ``t``."""
+        D = self.lane_change_duration
+        u = np.clip((t - self._lc_t0) / D, 0.0, 1.0)
+        h00 = 1.0 - u * u * (3.0 - 2.0 * u)
+        h10 = u * (1.0 - u) ** 2
+        h01 = 1.0 - h00
+        y = h00 * self._lc_y0 + h10 * D * self._lc_vy0 + h01 * self._lc_y1
+        dh00 = -6.0 * u * (1.0 - u)
+        dh10 = (1.0 - u) * (1.0 - 3.0 * u)
+        vy = (dh00 * (self._lc_y0 - self._lc_y1)) / D + dh10 * self._lc_vy0
+        vy = np.where(u >= 1.0, 0.0, vy)
+        return y, vy
+
+    def step(self) -> None:
+        """Advance the traffic by one CA update (1 s)."""
+        self._shift_and_advance()
+        self._step_count += 1
+        self._prepare_interval()
+
+    @property
+    def time(self) -> float:
+        """Current traffic time [s] (0 after :meth:`reset`, +1 s per :meth:`step`)."""
+        return self._step_count * self.traffic_step
+
+    def frame_at(self, t: float) -> TrafficFrame:
+        """The traffic at time ``t`` in ``[time - 1 s, time]`` (cubic interpolation).
+
+        Raises
+        ------
+        ValueError
+            If ``t`` is outside the current traffic step.
+        """
+        h = self.traffic_step
+        t_end = self.time
+        if not (t_end - h - _TOL <= t <= t_end + _TOL):
+            raise ValueError(f"frame_at({t}): only times in [{t_end - h}, {t_end}] s are available")
+        tau = min(max((t - (t_end - h)) / h, 0.0), 1.0)
+        c0, c1, c2, c3 = self._c
+        X = c0 + tau * (c1 + tau * (c2 + tau * c3))
+        speed = (c1 + tau * (2.0 * c2 + tau * 3.0 * c3)) / h
+        accel = (2.0 * c2 + 6.0 * tau * c3) / (h * h)
+        y, _ = self._lateral(t)
+        return TrafficFrame(
+            time=float(t),
+            ids=self._ids,
+            cls=self._cls,
+            s=self.path.wrap(X),
+            y=y,
+            lane=self._lane[2].copy(),  # frames do not copy; the history buffer is reused
+            speed=np.maximum(speed, 0.0),
+            accel=accel,
+        )
+
+    def vehicle_info(self) -> dict[int, tuple[str, str]]:
+        """``{id: (class name, "ca.<id>")}`` of every vehicle."""
+        return {int(i): (CLASS_ORDER[int(c)], f"ca.{int(i)}") for i, c in zip(self._ids, self._cls)}
+
+    def ca_state(self) -> dict[str, np.ndarray]:
+        """The CA state at the current time (by id): ``lane``, ``x`` [cell], ``u`` (unwrapped cell)."""
+        return {"lane": self._lane[2].copy(), "x": np.mod(self._u[2], self.cells).astype(np.int64), "u": self._u[2].copy()}
+
+    @property
+    def n_vehicles(self) -> int:
+        """Number of vehicles on the ring."""
+        return len(self._ids)
+
+    def close(self) -> None:
+        """Nothing to release (kept for the protocol)."""
