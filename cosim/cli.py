@@ -7,6 +7,8 @@ Subcommands::
     cosim modes FILE [--json] [--plot DIR]    the bridge's modal table and mode shapes
     cosim vehicles [--json]                   the vehicle library
     cosim run FILE [--set k=v ...]            the coupled bridge-traffic simulation
+    cosim compare-traffic FILE [--densities 5:60:5] [--duration S]   SUMO against the CA reference
+    cosim report RESULT.h5 [--out DIR]        the HTML report of a results file
 
 Exit codes: 0 success, 1 a run failed, 2 bad input (scenario, options, existing output).
 """
@@ -56,9 +58,22 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_args(p)
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="DIR", help="plot mode shapes into DIR")
+    p.add_argument("--export", type=Path, default=None, metavar="FILE.h5", help="export the modes (cosim modal format)")
 
     p = sub.add_parser("vehicles", help="list the vehicle library with DOFs, weights and frequencies")
     p.add_argument("--json", action="store_true", help="print as JSON")
+
+    p = sub.add_parser("compare-traffic", help="compare SUMO traffic with the cellular-automaton reference")
+    _scenario_args(p)
+    p.add_argument("--densities", default=None, metavar="START:STOP:STEP",
+                   help="density sweep for the fundamental diagrams [veh/km/lane], e.g. 5:60:5 or 10,20,33")
+    p.add_argument("--duration", type=float, default=None, help="recorded seconds per run (default run.duration)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: results/<name>-compare)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing comparison")
+
+    p = sub.add_parser("report", help="write the HTML report of a results file")
+    p.add_argument("results", type=Path, help="results file (HDF5)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: next to the results file)")
 
     p = sub.add_parser("run", help="run the coupled bridge-traffic simulation")
     _scenario_args(p)
@@ -106,7 +121,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     from cosim.config import load_scenario
 
     sc = load_scenario(args.scenario, args.overrides)
-    return run_modes(sc, json_out=args.json, plot_dir=args.plot)
+    return run_modes(sc, json_out=args.json, plot_dir=args.plot, export=args.export)
 
 
 def _cmd_vehicles(args: argparse.Namespace) -> int:
@@ -126,7 +141,34 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from cosim.compare import compare_traffic, parse_range
+    from cosim.config import load_scenario
+
+    sc = load_scenario(args.scenario, args.overrides)
+    try:
+        dens = parse_range(args.densities) if args.densities else None
+    except ValueError as exc:
+        raise ConfigError("--densities", "densities", args.densities, str(exc)) from None
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError("--duration", "duration", args.duration, "must be > 0 s")
+    out = args.out or Path("results") / f"{sc.run.name}-compare"
+    path = compare_traffic(sc, out, dens, args.duration, progress=_progress(args), overwrite=args.overwrite)
+    print(f"wrote {path} and {out / 'summary.csv'}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from cosim.report import run_report
+
+    if not args.results.exists():
+        raise ConfigError(args.results, "(file)", str(args.results), "results file not found")
+    return run_report(args.results, args.out)
+
+
 COMMANDS = {
+    "compare-traffic": _cmd_compare,
+    "report": _cmd_report,
     "validate": _cmd_validate,
     "traffic": _cmd_traffic,
     "modes": _cmd_modes,

@@ -13,129 +13,90 @@ t_{n+1},
 monolithically: each vehicle block ``S_vv = K_v + (2/h) C_v + (4/h^2) M_v`` is
 constant (tyres included), so its inverse is computed once per vehicle type
 and dt; the vehicles are condensed onto the modes (Schur complement), the
-m x m system is solved for q and the vehicles are recovered.  All vehicles of a
-type are handled together as arrays.  With the contact matrices written per
-type (``Phi``: modal values at the contacts, ``Lambda = diag(k + 2c/h) Phi +
-diag(c) Phi_v``, ``G = D^T S_vv^-1 D``):
+m x m system is solved for q and the vehicles are recovered.  With the contact
+matrices of a vehicle (``Phi``: modal values at its contacts, ``Phi_v``: the
+convective term ``speed * dPhi/dx``, ``a = k + 2c/h``, ``Lambda = diag(a) Phi +
+diag(c) Phi_v``, ``D`` the contact-to-DOF incidence, ``G = D^T S_vv^-1 D``,
+``P = S_vv^-1 D``):
 
-    S_q   = diag(omega^2 + 4 zeta omega / h + 4/h^2) + sum Phi^T (I - diag(k + 2c/h) G) Lambda
-    R_q   = R_b + sum Phi^T ((k + 2c/h) * z[:, D]),      z = S_vv^-1 R_v
-    u_n+1 = z + (Lambda q_n+1) P^T,                       P = S_vv^-1 D
+    S_q   = diag(omega^2 + 4 zeta omega / h + 4/h^2) + sum_v Phi^T (I - diag(a) G) Lambda
+    R_q   = R_b + sum_v Phi^T (a * z[D]),      z = S_vv^-1 R_v
+    u_n+1 = z + P (Lambda q_n+1)
 
-The scheme is unconditionally stable and second-order accurate; it conserves
-the energy of an undamped linear system with constant matrices.
+All vehicles are held in one padded array set (every type padded to the
+largest DOF and contact count, padding inert), so a step costs the same few
+batched numpy operations whatever the mix of types; only vehicles with a wheel
+on the deck enter the condensation.  The scheme is unconditionally stable,
+second-order accurate and conserves the energy of an undamped linear system
+with constant matrices.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from cosim.errors import DivergenceError
-from cosim.interaction import ContactState, ContactTable, contact_table
+from cosim.interaction import ContactTable, DeckContact, contact_table
 from cosim.vehicles.models import VehicleModel
 
 
 @dataclass(eq=False)
-class TypeBlock:
-    """All vehicles of one model, with the model's constant Newmark matrices.
+class VehicleType:
+    """Constant Newmark matrices of one vehicle model, padded to ``(n, nc)``.
 
-    Parameters
+    Attributes
     ----------
-    key
-        Name of the block (vehicle class or listed-vehicle key).
-    model
-        The vehicle model.
-    dt
-        Structural step [s].
+    key, model, table
+        Name, vehicle model and its contacts.
+    HA
+        (n, 3n) ``S_vv^-1 [4/h^2 M + 2/h C, 4/h M + C, M]``: the free solution is
+        ``z = HA @ [u, u', u'']`` plus the contact loads through ``P``.
+    P
+        (n, nc) ``S_vv^-1 D``.
+    W
+        (nc, nc) ``I - diag(a) D^T S_vv^-1 D``.
+    R0
+        (n, nc) static response to roughness under the vertical contacts, ``K^-1 D diag(k)``.
     """
 
     key: str
     model: VehicleModel
-    dt: float
-    table: ContactTable = field(init=False)
-    ids: np.ndarray = field(init=False)
-    u: np.ndarray = field(init=False)
-    v: np.ndarray = field(init=False)
-    a: np.ndarray = field(init=False)
+    table: ContactTable
+    HA: np.ndarray
+    P: np.ndarray
+    W: np.ndarray
+    R0: np.ndarray
+    K: np.ndarray
+    M: np.ndarray
 
-    def __post_init__(self) -> None:
-        vm, h = self.model, self.dt
-        self.table = contact_table(vm)
-        n, nc = vm.n_dof, self.table.n
-        self.n, self.nc = n, nc
-        self.ids = np.zeros(0, np.int64)
-        self.u = np.zeros((0, n))
-        self.v = np.zeros((0, n))
-        self.a = np.zeros((0, n))
-        t = self.table
-        self.a_c = t.k + 2.0 * t.c / h  # (nc,)
-        if n == 0:
-            return
-        M, C, K = (np.asarray(x, float) for x in (vm.M, vm.C, vm.K))
-        S = K + (2.0 / h) * C + (4.0 / h**2) * M
-        Sinv = np.linalg.inv(S)
-        D = np.zeros((n, nc))
-        D[t.dof, np.arange(nc)] = 1.0
-        self.P = Sinv @ D  # (n, nc)
-        self.G = D.T @ self.P  # (nc, nc)
-        self.W = np.eye(nc) - self.a_c[:, None] * self.G  # I - diag(a) G
-        self.HA1 = Sinv @ ((4.0 / h**2) * M + (2.0 / h) * C)
-        self.HA2 = Sinv @ ((4.0 / h) * M + C)
-        self.HM = Sinv @ M
-        self.C_v = C
-        self.K_v = K
-        # static response to the roughness under the wheels: K u = D diag(k) r (vertical contacts)
-        kv = np.where(t.vertical, t.k, 0.0)
-        self.R0 = np.linalg.solve(K, D * kv[None, :])  # (n, nc)
 
-    @property
-    def count(self) -> int:
-        """Number of vehicles in the block."""
-        return len(self.ids)
-
-    def add(self, ids: np.ndarray, r: np.ndarray) -> None:
-        """Add vehicles at static equilibrium on the road under them (roughness ``r`` (k, nc) [m])."""
-        k = len(ids)
-        if k == 0:
-            return
-        self.ids = np.concatenate([self.ids, ids])
-        if self.n:
-            u0 = r @ self.R0.T
-            self.u = np.concatenate([self.u, u0])
-            self.v = np.concatenate([self.v, np.zeros((k, self.n))])
-            self.a = np.concatenate([self.a, np.zeros((k, self.n))])
-
-    def remove(self, keep: np.ndarray) -> None:
-        """Keep only the vehicles where ``keep`` is True."""
-        self.ids = self.ids[keep]
-        if self.n:
-            self.u, self.v, self.a = self.u[keep], self.v[keep], self.a[keep]
-
-    def energy(self) -> np.ndarray:
-        """Kinetic plus strain energy of every vehicle (tyres on rigid ground) [J]."""
-        if self.n == 0 or self.count == 0:
-            return np.zeros(self.count)
-        M = np.asarray(self.model.M)
-        return 0.5 * (np.einsum("vi,ij,vj->v", self.v, M, self.v) + np.einsum("vi,ij,vj->v", self.u, self.K_v, self.u))
+def _pad(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    out = np.zeros(shape)
+    out[tuple(slice(0, s) for s in a.shape)] = a
+    return out
 
 
 @dataclass(frozen=True, eq=False)
 class StepResult:
-    """What one step produced for the recorders (per block, in block order).
+    """What one step produced for the recorders.
 
     Attributes
     ----------
-    contact_force
-        Per block (nv, nc) tyre forces on the road [N]: vertical contacts positive
-        downward (equivalent wheel loads, Eq. 10-11), lateral contacts positive to the left.
-    states
-        Per block the :class:`~cosim.interaction.ContactState` used.
+    deck_s, deck_y
+        (p,) path position [m from the bridge start] and lateral position [m] of every
+        vertical contact on the deck.
+    deck_force
+        (p,) its tyre force on the deck [N], positive downward (equivalent wheel load, Eq. 10-11).
+    deck_vehicle
+        (p,) slot of the vehicle of each of these contacts.
     """
 
-    contact_force: list[np.ndarray]
-    states: list[ContactState]
+    deck_s: np.ndarray
+    deck_y: np.ndarray
+    deck_force: np.ndarray
+    deck_vehicle: np.ndarray
 
 
 class CoupledIntegrator:
@@ -149,160 +110,331 @@ class CoupledIntegrator:
         (m,) modal damping ratios [-].
     dt
         Time step [s].
+    contact
+        Evaluates modal values and roughness at the contacts.
     """
 
-    def __init__(self, omega: np.ndarray, zeta: np.ndarray, dt: float) -> None:
+    def __init__(self, omega: np.ndarray, zeta: np.ndarray, dt: float, contact: DeckContact) -> None:
         self.omega = np.asarray(omega, float)
         self.zeta = np.asarray(zeta, float)
         self.dt = float(dt)
-        m = len(self.omega)
-        self.m = m
+        self.contact = contact
+        self.m = len(self.omega)
         h = self.dt
         self.c_b = 2.0 * self.zeta * self.omega
-        self.S_diag = self.omega**2 + (2.0 / h) * self.c_b + 4.0 / h**2
-        self.q = np.zeros(m)
-        self.qd = np.zeros(m)
-        self.qdd = np.zeros(m)
-        self.blocks: dict[str, TypeBlock] = {}
+        self.S0 = np.diag(self.omega**2 + (2.0 / h) * self.c_b + 4.0 / h**2)
+        self.q = np.zeros(self.m)
+        self.qd = np.zeros(self.m)
+        self.qdd = np.zeros(self.m)
+        self.types: list[VehicleType] = []
+        self._type_index: dict[str, int] = {}
+        self.n = 1  # padded DOF count (at least 1 so indexing works with force-only models)
+        self.nc = 1  # padded contact count
+        self._empty_fleet()
 
-    def block(self, key: str, model: VehicleModel) -> TypeBlock:
-        """The block of ``key`` (created for ``model`` the first time)."""
-        b = self.blocks.get(key)
-        if b is None:
-            b = TypeBlock(key, model, self.dt)
-            self.blocks[key] = b
-        return b
+    # -- vehicle types and slots ---------------------------------------------
+    def _empty_fleet(self) -> None:
+        n, nc = self.n, self.nc
+        self.ids = np.zeros(0, np.int64)
+        self.vtype = np.zeros(0, np.intp)
+        self.u = np.zeros((0, n))
+        self.v = np.zeros((0, n))
+        self.a = np.zeros((0, n))
+        self._gather()
 
-    # ------------------------------------------------------------------
-    def static_solve(self, states: dict[str, ContactState]) -> None:
-        """Set q and all vehicle DOFs to the static equilibrium of the current configuration.
+    def register(self, key: str, model: VehicleModel) -> int:
+        """Index of the type ``key`` (built from ``model`` the first time)."""
+        if key in self._type_index:
+            return self._type_index[key]
+        h = self.dt
+        table = contact_table(model)
+        n, nc = model.n_dof, table.n
+        if n:
+            M, C, K = (np.asarray(x, float) for x in (model.M, model.C, model.K))
+            S = K + (2.0 / h) * C + (4.0 / h**2) * M
+            Sinv = np.linalg.inv(S)
+            D = np.zeros((n, nc))
+            D[table.dof, np.arange(nc)] = 1.0
+            P = Sinv @ D
+            a_c = table.k + 2.0 * table.c / h
+            W = np.eye(nc) - a_c[:, None] * (D.T @ P)
+            HA = np.hstack([Sinv @ ((4.0 / h**2) * M + (2.0 / h) * C), Sinv @ ((4.0 / h) * M + C), Sinv @ M])
+            kv = np.where(table.vertical, table.k, 0.0)
+            R0 = np.linalg.solve(K, D * kv[None, :])
+        else:
+            M = K = np.zeros((0, 0))
+            P = np.zeros((0, nc))
+            W = np.eye(nc)
+            HA = np.zeros((0, 0))
+            R0 = np.zeros((0, nc))
+        vt = VehicleType(key, model, table, HA, P, W, R0, K, M)
+        self.types.append(vt)
+        self._type_index[key] = len(self.types) - 1
+        if n > self.n or nc > self.nc:
+            self._repad(max(self.n, n), max(self.nc, nc))
+        else:
+            self._build_type_arrays()
+        return self._type_index[key]
 
-        Solves the coupled static system (K_b + couplings) with zero velocities and
-        accelerations, so a run starts without the transient of suddenly applied loads.
-        """
-        m = self.m
-        A = np.diag(self.omega**2).astype(float)
-        rhs = np.zeros(m)
-        for key, b in self.blocks.items():
-            st = states.get(key)
-            if st is None or b.count == 0:
-                continue
-            t = b.table
-            vert = t.vertical[None, :]
-            F = np.where(vert, t.static[None, :] + t.k * st.r, 0.0)
-            rhs -= np.einsum("vcm,vc->m", st.phi, F)
-            if b.n == 0:
-                continue
-            # vehicle: K_v u - D diag(k) Phi q = D diag(k) r  ->  u = Kinv D k (r + Phi q)
-            Kinv_D = np.linalg.solve(b.K_v, np.eye(b.n)[:, t.dof])  # (n, nc)
-            Gk = Kinv_D[t.dof, :] * t.k[None, :]  # (nc, nc): (D^T K^-1 D) diag(k)
-            # bridge: K_b q + Phi^T k (Phi q + r - u_d) = -Phi^T G_static
-            Wk = t.k[:, None] * (np.eye(t.n) - Gk)  # diag(k) (I - G k)
-            A += np.einsum("vcm,cd,vdn->mn", st.phi, Wk, st.phi)
-            rhs -= np.einsum("vcm,cd,vd->m", st.phi, Wk, st.r)
-            rhs += np.einsum("vcm,vc->m", st.phi, np.where(vert, t.k * st.r, 0.0))
-        self.q = np.linalg.solve(A, rhs)
-        self.qd[:] = 0.0
-        self.qdd[:] = 0.0
-        for key, b in self.blocks.items():
-            st = states.get(key)
-            if st is None or b.n == 0 or b.count == 0:
-                continue
-            t = b.table
-            zc = np.einsum("vcm,m->vc", st.phi, self.q) + st.r
-            Kinv_D = np.linalg.solve(b.K_v, np.eye(b.n)[:, t.dof])
-            b.u = (zc * t.k[None, :]) @ Kinv_D.T
-            b.v[:] = 0.0
-            b.a[:] = 0.0
+    def _repad(self, n: int, nc: int) -> None:
+        self.u, self.v, self.a = (_pad(x, (len(x), n)) for x in (self.u, self.v, self.a))
+        self.n, self.nc = n, nc
+        self._build_type_arrays()
 
-    # ------------------------------------------------------------------
-    def step(self, states: dict[str, ContactState]) -> StepResult:
-        """Advance one step to t_{n+1}, with the contact states evaluated at t_{n+1}.
+    def _build_type_arrays(self) -> None:
+        n, nc, K = self.n, self.nc, len(self.types)
+        self.T_HA = np.zeros((K, n, 3 * n))
+        self.T_P = np.zeros((K, n, nc))
+        self.T_W = np.zeros((K, nc, nc))
+        self.T_R0 = np.zeros((K, n, nc))
+        self.T_k, self.T_c, self.T_static = (np.zeros((K, nc)) for _ in range(3))
+        self.T_xoff, self.T_yoff = np.zeros((K, nc)), np.zeros((K, nc))
+        self.T_vert = np.zeros((K, nc), bool)
+        self.T_active = np.zeros((K, nc), bool)
+        self.T_dof = np.zeros((K, nc), np.intp)
+        self.T_track = np.zeros((K, nc), np.intp)
+        for i, t in enumerate(self.types):
+            tn, tc = t.model.n_dof, t.table.n
+            if tn:
+                HA = np.zeros((n, 3 * n))
+                for blk in range(3):
+                    HA[:tn, blk * n: blk * n + tn] = t.HA[:, blk * tn:(blk + 1) * tn]
+                self.T_HA[i] = HA
+                self.T_P[i, :tn, :tc] = t.P
+                self.T_R0[i, :tn, :tc] = t.R0
+            self.T_W[i] = np.eye(nc)
+            self.T_W[i, :tc, :tc] = t.W
+            tb = t.table
+            self.T_k[i, :tc], self.T_c[i, :tc], self.T_static[i, :tc] = tb.k, tb.c, tb.static
+            self.T_xoff[i, :tc], self.T_yoff[i, :tc] = tb.x_off, tb.y_off
+            self.T_vert[i, :tc] = tb.vertical
+            self.T_active[i, :tc] = True
+            self.T_dof[i, :tc] = np.where(tb.dof >= 0, tb.dof, 0)
+            self.T_track[i, :tc] = tb.track
+        self.T_a = self.T_k + 2.0 * self.T_c / self.dt
+        self._gather()
+
+    def _gather(self) -> None:
+        """Per-slot copies of the type constants (refreshed when vehicles enter or leave)."""
+        if not self.types:
+            return
+        t = self.vtype
+        self.V_HA, self.V_P, self.V_W = self.T_HA[t], self.T_P[t], self.T_W[t]
+        self.V_k, self.V_c, self.V_a, self.V_static = self.T_k[t], self.T_c[t], self.T_a[t], self.T_static[t]
+        self.V_xoff, self.V_yoff = self.T_xoff[t], self.T_yoff[t]
+        self.V_vert, self.V_active = self.T_vert[t], self.T_active[t]
+        self.V_dof, self.V_track = self.T_dof[t], self.T_track[t]
+        self.V_fstatic = np.where(self.V_vert, self.V_static, 0.0)
+
+    def add(self, ids: np.ndarray, types: np.ndarray, s_front: np.ndarray, y: np.ndarray) -> None:
+        """Add vehicles at static equilibrium on the (rigid, rough) road under them.
 
         Parameters
         ----------
-        states
-            ``{block key: ContactState}`` for every block with vehicles.
+        ids, types
+            (k,) vehicle ids and type indices (from :meth:`register`).
+        s_front, y
+            (k,) front bumper path position [m] and lateral position [m].
+        """
+        if len(ids) == 0:
+            return
+        types = np.asarray(types, np.intp)
+        u0 = np.zeros((len(ids), self.n))
+        if self.contact.road is not None:
+            s = self.contact.path.wrap(s_front[:, None] - self.T_xoff[types]) if self.contact.path.periodic \
+                else s_front[:, None] - self.T_xoff[types]
+            r, _ = self.contact.road.evaluate(s, self.T_track[types])
+            r = np.where(self.T_vert[types] & self.T_active[types], r, 0.0)
+            u0 = np.matmul(self.T_R0[types], r[:, :, None])[:, :, 0]
+        self.ids = np.concatenate([self.ids, np.asarray(ids, np.int64)])
+        self.vtype = np.concatenate([self.vtype, types])
+        self.u = np.concatenate([self.u, u0])
+        self.v = np.concatenate([self.v, np.zeros_like(u0)])
+        self.a = np.concatenate([self.a, np.zeros_like(u0)])
+        self._gather()
+
+    def remove(self, keep: np.ndarray) -> None:
+        """Keep only the vehicle slots where ``keep`` is True."""
+        self.ids, self.vtype = self.ids[keep], self.vtype[keep]
+        self.u, self.v, self.a = self.u[keep], self.v[keep], self.a[keep]
+        self._gather()
+
+    @property
+    def count(self) -> int:
+        """Number of vehicles on the system."""
+        return len(self.ids)
+
+    # -- contacts ---------------------------------------------------------------
+    def _contacts(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray):
+        """Contact geometry, roughness and modal values of the vehicles on the deck."""
+        c = self.contact
+        s = s_front[:, None] - self.V_xoff
+        if c.path.periodic:
+            s = c.path.wrap(s)
+        yc = y[:, None] + self.V_yoff
+        if c.road is not None:
+            r, dr = c.road.evaluate(s, self.V_track)
+            vert = self.V_vert & self.V_active
+            r = np.where(vert, r, 0.0)
+            r_rate = np.where(vert, dr * speed[:, None], 0.0)
+        else:
+            r = r_rate = np.zeros_like(s)
+        on = self.V_active & c.on_deck(s, yc)
+        veh_on = np.flatnonzero(on.any(axis=1))
+        if len(veh_on):
+            on_sub = on[veh_on]
+            pi, pc = np.nonzero(on_sub)
+            vi = veh_on[pi]
+            w, dwdx, lat = c.shapes(s[vi, pc], yc[vi, pc])
+            vert = self.V_vert[vi, pc][:, None]
+            phi = np.zeros((len(veh_on), self.nc, self.m))
+            phi_v = np.zeros_like(phi)
+            phi[pi, pc] = np.where(vert, w, lat)
+            phi_v[pi, pc] = np.where(vert, dwdx * speed[vi][:, None], 0.0)
+        else:
+            pi = pc = np.zeros(0, np.intp)
+            phi = phi_v = np.zeros((0, self.nc, self.m))
+        return s, yc, r, r_rate, veh_on, pi, pc, phi, phi_v
+
+    # -- static start ----------------------------------------------------------
+    def static_solve(self, s_front: np.ndarray, y: np.ndarray) -> None:
+        """Set q and all vehicle DOFs to the static equilibrium of the current configuration.
+
+        Solves the coupled static system (bridge stiffness + tyre springs + vehicle
+        stiffness) with zero velocities and accelerations, so a run starts without the
+        transient of suddenly applied loads.
+        """
+        m = self.m
+        s, yc, r, _, veh_on, pi, pc, phi, _ = self._contacts(s_front, y, np.zeros(len(s_front)))
+        A = np.diag(self.omega**2)
+        rhs = np.zeros(m)
+        Kinv_D: dict[int, np.ndarray] = {}
+        for row, slot in enumerate(veh_on.tolist()):
+            t = self.types[self.vtype[slot]]
+            tb, tc = t.table, t.table.n
+            ph = phi[row, :tc]
+            rr = r[slot, :tc]
+            F = np.where(tb.vertical, tb.static + tb.k * rr, 0.0)
+            rhs -= ph.T @ F
+            if t.model.n_dof == 0:
+                continue
+            if self.vtype[slot] not in Kinv_D:
+                Kinv_D[self.vtype[slot]] = np.linalg.solve(t.K, np.eye(t.model.n_dof)[:, tb.dof])
+            G = Kinv_D[self.vtype[slot]][tb.dof, :] * tb.k[None, :]
+            Wk = tb.k[:, None] * (np.eye(tc) - G)
+            A += ph.T @ Wk @ ph
+            rhs -= ph.T @ (Wk @ rr) - ph.T @ np.where(tb.vertical, tb.k * rr, 0.0)
+        self.q = np.linalg.solve(A, rhs)
+        self.qd = np.zeros(m)
+        self.qdd = np.zeros(m)
+        zc = r.copy()
+        if len(veh_on):
+            zc[veh_on] += phi @ self.q
+        for slot in range(self.count):
+            t = self.types[self.vtype[slot]]
+            if t.model.n_dof == 0:
+                continue
+            tb, tn = t.table, t.model.n_dof
+            kid = self.vtype[slot]
+            if kid not in Kinv_D:
+                Kinv_D[kid] = np.linalg.solve(t.K, np.eye(tn)[:, tb.dof])
+            self.u[slot, :tn] = Kinv_D[kid] @ (tb.k * zc[slot, : tb.n])
+        self.v[:] = 0.0
+        self.a[:] = 0.0
+
+    # -- one step -----------------------------------------------------------------
+    def step(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray) -> StepResult:
+        """Advance one step to t_{n+1} with the vehicles at their t_{n+1} positions.
+
+        Parameters
+        ----------
+        s_front, y, speed
+            (nv,) per vehicle slot: front bumper path position [m], lateral position [m],
+            speed [m/s] at t_{n+1}.
         """
         h = self.dt
         q, qd, qdd = self.q, self.qd, self.qdd
-        Rb = (4.0 / h**2) * q + (4.0 / h) * qd + qdd + self.c_b * ((2.0 / h) * q + qd)
-        S = np.diag(self.S_diag)
         qpred = (2.0 / h) * q + qd
-        keep: list[tuple[TypeBlock, ContactState, np.ndarray | None, np.ndarray | None]] = []
-        for key, b in self.blocks.items():
-            if b.count == 0:
-                continue
-            st = states[key]
-            t = b.table
-            phi = st.phi
-            vert = t.vertical[None, :]
-            # external load on the modes: static wheel loads and roughness (vertical contacts)
-            F = np.where(vert, t.static[None, :] + t.k * st.r + t.c * st.r_rate, 0.0)
-            phi_q = phi @ qpred  # (nv, nc) = Phi (2/h q + q')
-            if b.n == 0:
-                Rb -= np.einsum("vcm,vc->m", phi, F)
-                keep.append((b, st, None, None))
-                continue
-            u_pred = (2.0 / h) * b.u + b.v
-            ud = u_pred[:, t.dof]  # (nv, nc)
-            # bridge: coupling damping on old states, moved to the right-hand side
-            Rb += np.einsum("vcm,vc->m", phi, t.c * phi_q - t.c * ud - F)
-            # vehicle right-hand side -> z = S_vv^-1 R_v
-            f_c = t.k * st.r + t.c * st.r_rate - t.c * phi_q
-            z = b.u @ b.HA1.T + b.v @ b.HA2.T + b.a @ b.HM.T + f_c @ b.P.T
-            Lam = b.a_c[None, :, None] * phi + t.c[None, :, None] * st.phi_v  # (nv, nc, m)
-            WL = np.einsum("cd,vdm->vcm", b.W, Lam)
-            S += np.einsum("vcm,vcn->mn", phi, WL)
-            Rb += np.einsum("vcm,vc->m", phi, b.a_c * z[:, t.dof])
-            keep.append((b, st, z, Lam))
+        Rb = (4.0 / h**2) * q + (4.0 / h) * qd + qdd + self.c_b * qpred
+        S = self.S0.copy()
+        s, yc, r, r_rate, veh_on, pi, pc, phi, phi_v = self._contacts(s_front, y, speed)
+        k, c, a_c = self.V_k, self.V_c, self.V_a
+        # free vehicle solution z = S_vv^-1 R_v (all vehicles), contact loads from roughness
+        X = np.concatenate([self.u, self.v, self.a], axis=1)
+        f_c = k * r + c * r_rate
+        nvo = len(veh_on)
+        if nvo:
+            phi_q = phi @ qpred  # (nvo, nc)
+            f_c[veh_on] -= c[veh_on] * phi_q
+        z = np.matmul(self.V_HA, X[:, :, None])[:, :, 0] + np.matmul(self.V_P, f_c[:, :, None])[:, :, 0]
+        if nvo:
+            ko, co, ao = k[veh_on], c[veh_on], a_c[veh_on]
+            dof = self.V_dof[veh_on]
+            upred = (2.0 / h) * self.u[veh_on] + self.v[veh_on]
+            ud = np.take_along_axis(upred, dof, axis=1)
+            F = self.V_fstatic[veh_on] + np.where(self.V_vert[veh_on], ko * r[veh_on] + co * r_rate[veh_on], 0.0)
+            zd = np.take_along_axis(z[veh_on], dof, axis=1)
+            flat = phi.reshape(-1, self.m)
+            Rb += flat.T @ (co * phi_q - co * ud - F + ao * zd).ravel()
+            lam = ao[:, :, None] * phi + co[:, :, None] * phi_v
+            WL = np.matmul(self.V_W[veh_on], lam)
+            S += flat.T @ WL.reshape(-1, self.m)
         q_new = np.linalg.solve(S, Rb)
-        # update the bridge
         dq = q_new - q
         qd_new = (2.0 / h) * dq - qd
-        qdd_new = (4.0 / h**2) * dq - (4.0 / h) * qd - qdd
-        self.q, self.qd, self.qdd = q_new, qd_new, qdd_new
-        forces: list[np.ndarray] = []
-        states_out: list[ContactState] = []
-        for b, st, z, Lam in keep:
-            t = b.table
-            phi = st.phi
-            zc = phi @ q_new + st.r
-            zc_rate = phi @ qd_new + st.phi_v @ q_new + st.r_rate
-            if b.n == 0:
-                P = np.where(t.vertical[None, :], np.broadcast_to(t.static, zc.shape), 0.0)
-            else:
-                u_new = z + (Lam @ q_new) @ b.P.T
-                du = u_new - b.u
-                v_new = (2.0 / h) * du - b.v
-                a_new = (4.0 / h**2) * du - (4.0 / h) * b.v - b.a
-                b.u, b.v, b.a = u_new, v_new, a_new
-                rel = u_new[:, t.dof] - zc
-                rel_rate = v_new[:, t.dof] - zc_rate
-                P = np.where(t.vertical[None, :], t.static - t.k * rel - t.c * rel_rate, t.k * rel + t.c * rel_rate)
-            forces.append(P)
-            states_out.append(st)
-        return StepResult(forces, states_out)
+        self.qdd = (4.0 / h**2) * dq - (4.0 / h) * qd - qdd
+        self.q, self.qd = q_new, qd_new
+        u_new = z
+        if nvo:
+            u_new[veh_on] += np.matmul(self.V_P[veh_on], (lam @ q_new)[:, :, None])[:, :, 0]
+        du = u_new - self.u
+        v_new = (2.0 / h) * du - self.v
+        self.a = (4.0 / h**2) * du - (4.0 / h) * self.v - self.a
+        self.u, self.v = u_new, v_new
+        self._last = (s, yc, r, r_rate, veh_on, phi, phi_v)
+        if nvo:
+            vert = self.V_vert[veh_on][pi, pc]
+            zc = (phi @ q_new)[pi, pc] + r[veh_on][pi, pc]
+            zc_rate = (phi @ qd_new + phi_v @ q_new)[pi, pc] + r_rate[veh_on][pi, pc]
+            slot = veh_on[pi]
+            dofs = self.V_dof[slot, pc]
+            rel = self.u[slot, dofs] - zc
+            rel_rate = self.v[slot, dofs] - zc_rate
+            force = self.V_static[slot, pc] - k[slot, pc] * rel - c[slot, pc] * rel_rate
+            return StepResult(s[slot, pc][vert], yc[slot, pc][vert], force[vert], slot[vert])
+        e = np.zeros(0)
+        return StepResult(e, e, e, np.zeros(0, np.intp))
 
-    # ------------------------------------------------------------------
+    def contact_forces(self, slots: np.ndarray) -> np.ndarray:
+        """Vertical tyre forces [N, + down] of the vehicles in ``slots`` after the last step, (k, nc) (NaN padding)."""
+        s, yc, r, r_rate, veh_on, phi, phi_v = self._last
+        out = np.full((len(slots), self.nc), np.nan)
+        pos = {int(v): i for i, v in enumerate(veh_on.tolist())}
+        for i, slot in enumerate(np.asarray(slots).tolist()):
+            zc, zr = r[slot].copy(), r_rate[slot].copy()
+            row = pos.get(slot)
+            if row is not None:
+                zc += phi[row] @ self.q
+                zr += phi[row] @ self.qd + phi_v[row] @ self.q
+            dof = self.V_dof[slot]
+            f = self.V_static[slot] - self.V_k[slot] * (self.u[slot, dof] - zc) - self.V_c[slot] * (self.v[slot, dof] - zr)
+            ok = self.V_vert[slot] & self.V_active[slot]
+            out[i, : ok.sum()] = f[ok]
+        return out
+
+    # -- checks ------------------------------------------------------------------------
     def bridge_energy(self) -> float:
         """Kinetic plus strain energy of the bridge modes [J] (mass-normalised modes)."""
         return 0.5 * float(self.qd @ self.qd + (self.omega**2) @ (self.q**2))
 
     def check_finite(self, step: int, time: float) -> None:
         """Raise :class:`~cosim.errors.DivergenceError` naming step, time and vehicle if anything is not finite."""
+        bad_veh = ~np.isfinite(self.u).all(axis=1) if self.count else np.zeros(0, bool)
+        if bad_veh.any():
+            slot = int(np.flatnonzero(bad_veh)[0])
+            raise DivergenceError(
+                f"non-finite vehicle response at step {step}, t = {time:.6f} s: vehicle {int(self.ids[slot])} "
+                f"({self.types[self.vtype[slot]].key})"
+            )
         if not (np.isfinite(self.q).all() and np.isfinite(self.qd).all()):
-            worst = ""
-            for key, b in self.blocks.items():
-                if b.n and b.count:
-                    bad = ~np.isfinite(b.u).all(axis=1) | (np.abs(b.u).max(axis=1) > 1e3)
-                    if bad.any():
-                        worst = f"; vehicle {int(b.ids[np.flatnonzero(bad)[0]])} ({key}) diverged"
-                        break
-            raise DivergenceError(f"non-finite bridge response at step {step}, t = {time:.6f} s{worst}")
-        for key, b in self.blocks.items():
-            if b.n and b.count and not np.isfinite(b.u).all():
-                bad = np.flatnonzero(~np.isfinite(b.u).all(axis=1))[0]
-                raise DivergenceError(
-                    f"non-finite vehicle response at step {step}, t = {time:.6f} s: vehicle {int(b.ids[bad])} ({key})"
-                )
+            raise DivergenceError(f"non-finite bridge response at step {step}, t = {time:.6f} s")

@@ -91,38 +91,14 @@ def contact_table(vm: VehicleModel) -> ContactTable:
     return ContactTable(dof, k, c, vertical, wheel, static, x_off, y_off, track, nw)
 
 
-@dataclass(frozen=True, eq=False)
-class ContactState:
-    """Modal values and roughness at the contacts of the vehicles of one type, at one instant.
-
-    Attributes
-    ----------
-    phi
-        (nv, nc, m) modal displacement at each contact: vertical w for vertical
-        contacts, lateral v for lateral ones [m per unit modal coordinate].
-    phi_v
-        (nv, nc, m) convective term ``speed * dw/dx`` (vertical contacts; 0 lateral) [1/s].
-    r
-        (nv, nc) roughness elevation under vertical contacts [m] (0 lateral).
-    r_rate
-        (nv, nc) ``speed * dr/dx`` [m/s] (0 lateral).
-    x, y
-        (nv, nc) deck-plan coordinates of the contacts [m] (path s and lateral y).
-    on_deck
-        (nv, nc) bool.
-    """
-
-    phi: np.ndarray
-    phi_v: np.ndarray
-    r: np.ndarray
-    r_rate: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    on_deck: np.ndarray
-
-
 class DeckContact:
-    """Evaluates modal shapes and roughness at wheel contact points.
+    """Modal values and roughness at contact points, vectorised over all contacts at once.
+
+    The plate shape functions are evaluated directly from the modal model's ACM
+    coefficients on its structured grid (the same polynomials as
+    :meth:`cosim.bridge.modal.ModalModel.shape_at`, in fewer numpy calls, because
+    this runs at every structural step); lateral displacement is interpolated
+    bilinearly from the nodes.
 
     Parameters
     ----------
@@ -138,43 +114,52 @@ class DeckContact:
         self.modal = modal
         self.path = path
         self.road = road
-        gx, gy = modal.mesh.grid_x, modal.mesh.grid_y
+        mesh = modal.mesh
+        gx, gy = np.asarray(mesh.grid_x, float), np.asarray(mesh.grid_y, float)
+        self.gx, self.gy = gx, gy
+        self.hx, self.hy = np.diff(gx), np.diff(gy)
+        self.nxe = len(gx) - 1
         self.x0 = float(gx[0])
         self.y_mid = 0.5 * float(gy[0] + gy[-1])
         self.length = float(gx[-1] - gx[0])
         self.y_lo, self.y_hi = float(gy[0]) - self.y_mid, float(gy[-1]) - self.y_mid
         self.m = modal.n_modes
+        self.coef = np.ascontiguousarray(modal.coef)  # (E, 12, m)
+        self.enodes = np.asarray(mesh.element_index_nodes)  # (E, 4) node indices, corner order of fe.CORNERS
+        self.lateral = np.ascontiguousarray(modal.lateral)  # (N, m)
+        self.plate = modal.kind == "plate"
 
-    def evaluate(self, table: ContactTable, s_front: np.ndarray, y_veh: np.ndarray, speed: np.ndarray) -> ContactState:
-        """Contact state of ``nv`` vehicles of one type.
+    def on_deck(self, s: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether path positions ``s`` [m] and lateral positions ``y`` [m] are on the deck."""
+        return (s >= 0.0) & (s <= self.length) & (y >= self.y_lo) & (y <= self.y_hi)
+
+    def shapes(self, s: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Vertical w, slope dw/dx and lateral v per mode at on-deck points, each (p, m).
 
         Parameters
         ----------
-        table
-            The type's contacts.
-        s_front, y_veh, speed
-            (nv,) front bumper path position [m], lateral position [m], speed [m/s].
+        s, y
+            (p,) path position from the bridge start [m] and lateral position from the
+            road centreline [m] (points must be on the deck).
         """
-        nv, nc, m = len(s_front), table.n, self.m
-        s = s_front[:, None] - table.x_off[None, :]
-        if self.path.periodic:
-            s = self.path.wrap(s)
-        y = y_veh[:, None] + table.y_off[None, :]
-        phi = np.zeros((nv, nc, m))
-        phi_v = np.zeros((nv, nc, m))
-        on = (s >= 0.0) & (s <= self.length) & (y >= self.y_lo) & (y <= self.y_hi)
-        if on.any():
-            iv, ic = np.nonzero(on)
-            shapes = self.modal.shape_at(s[iv, ic] + self.x0, y[iv, ic] + self.y_mid)
-            vert = table.vertical[ic]
-            phi[iv, ic] = np.where(vert[:, None], shapes.w, shapes.v)
-            phi_v[iv, ic] = np.where(vert[:, None], shapes.dwdx * speed[iv][:, None], 0.0)
-        if self.road is not None:
-            r, dr = self.road.evaluate(s, table.track[None, :])
-            vmask = table.vertical[None, :]
-            r = np.where(vmask, r, 0.0)
-            r_rate = np.where(vmask, dr * speed[:, None], 0.0)
-        else:
-            r = np.zeros((nv, nc))
-            r_rate = np.zeros((nv, nc))
-        return ContactState(phi, phi_v, r, r_rate, s, y, on)
+        x = s + self.x0
+        yy = y + self.y_mid
+        i = np.clip(np.searchsorted(self.gx, x, side="right") - 1, 0, self.nxe - 1)
+        j = np.clip(np.searchsorted(self.gy, yy, side="right") - 1, 0, len(self.gy) - 2)
+        hx, hy = self.hx[i], self.hy[j]
+        a = np.clip(2.0 * (x - self.gx[i]) / hx - 1.0, -1.0, 1.0)
+        b = np.clip(2.0 * (yy - self.gy[j]) / hy - 1.0, -1.0, 1.0)
+        e = j * self.nxe + i
+        a2, b2, ab = a * a, b * b, a * b
+        one, zero = np.ones_like(a), np.zeros_like(a)
+        # ACM terms 1, s, t, s^2, st, t^2, s^3, s^2 t, s t^2, t^3, s^3 t, s t^3 and d/dx of them
+        sx = 2.0 / hx
+        basis = np.stack([
+            np.stack([one, a, b, a2, ab, b2, a2 * a, a2 * b, a * b2, b2 * b, a2 * ab, ab * b2], axis=-1),
+            np.stack([zero, one, zero, 2 * a, b, zero, 3 * a2, 2 * ab, b2, zero, 3 * a2 * b, b2 * b], axis=-1)
+            * sx[:, None],
+        ], axis=1)  # (p, 2, 12)
+        wd = np.matmul(basis, self.coef[e])  # (p, 2, m)
+        bil = 0.25 * np.stack([(1 - a) * (1 - b), (1 + a) * (1 - b), (1 + a) * (1 + b), (1 - a) * (1 + b)], axis=-1)
+        v = np.matmul(bil[:, None, :], self.lateral[self.enodes[e]])[:, 0, :]
+        return wd[:, 0, :], wd[:, 1, :], v

@@ -30,8 +30,9 @@ from tqdm import tqdm
 from cosim import seeds
 from cosim.config import VERIFICATION_MODELS, Scenario
 from cosim.errors import ConfigError, DivergenceError
-from cosim.integrator import CoupledIntegrator, StepResult
-from cosim.interaction import ContactState, DeckContact
+from cosim.integrator import CoupledIntegrator
+from cosim.recorders import DeckEnvelope, OutputSampler, ResponseRecorder
+from cosim.interaction import DeckContact
 from cosim.traffic import make_source, road_path
 from cosim.traffic.base import TrafficFrame, TrafficSource
 from cosim.vehicles.models import VehicleModel, vehicle_model
@@ -45,25 +46,22 @@ log = logging.getLogger(__name__)
 
 
 class Fleet:
-    """Keeps the integrator's vehicle blocks in step with the traffic frames.
+    """Keeps the integrator's vehicle slots in step with the traffic frames.
 
     Parameters
     ----------
     integrator
         The coupled integrator.
-    contact
-        Deck/roughness evaluation at the contacts.
     key_of
-        ``(vehicle id, class name) -> (block key, model factory)``.
+        ``(vehicle id, class name) -> (type key, model factory)``.
     """
 
-    def __init__(self, integrator: CoupledIntegrator, contact: DeckContact, key_of: Any) -> None:
+    def __init__(self, integrator: CoupledIntegrator, key_of: Any) -> None:
         self.integrator = integrator
-        self.contact = contact
         self.key_of = key_of
         self._ids: np.ndarray | None = None
-        self._rows: dict[str, np.ndarray] = {}
-        self._keys: dict[int, str] = {}
+        self._rows = np.zeros(0, np.intp)
+        self._type_of: dict[int, int] = {}
         self.entered = 0
         self.left = 0
 
@@ -71,47 +69,34 @@ class Fleet:
         """Add the vehicles new in ``frame`` (at static equilibrium) and drop those gone."""
         if self._ids is not None and np.array_equal(frame.ids, self._ids):
             return
+        integ = self.integrator
         ids = frame.ids
         where = {int(v): i for i, v in enumerate(ids.tolist())}
-        names = frame.classes
-        for i, vid in enumerate(ids.tolist()):
-            if vid not in self._keys:
-                key, factory = self.key_of(vid, names[frame.cls[i]])
-                self.integrator.block(key, factory())
-                self._keys[vid] = key
-        # remove vehicles that left
-        for key, b in self.integrator.blocks.items():
-            if b.count:
-                keep = np.array([int(v) in where for v in b.ids.tolist()], bool)
-                if not keep.all():
-                    self.left += int((~keep).sum())
-                    b.remove(keep)
-        # add new vehicles
-        present = {key: set(b.ids.tolist()) for key, b in self.integrator.blocks.items()}
-        new: dict[str, list[int]] = {}
-        for vid in ids.tolist():
-            key = self._keys[vid]
-            if vid not in present[key]:
-                new.setdefault(key, []).append(vid)
-        for key, vids in new.items():
-            b = self.integrator.blocks[key]
-            rows = np.array([where[v] for v in vids])
-            st = self.contact.evaluate(b.table, frame.s[rows], frame.y[rows], frame.speed[rows])
-            b.add(np.array(vids, np.int64), st.r)
-            self.entered += len(vids)
-        self._rows = {
-            key: np.array([where[int(v)] for v in b.ids.tolist()], np.intp)
-            for key, b in self.integrator.blocks.items() if b.count
-        }
+        if integ.count:
+            keep = np.array([int(v) in where for v in integ.ids.tolist()], bool)
+            if not keep.all():
+                self.left += int((~keep).sum())
+                integ.remove(keep)
+        present = set(integ.ids.tolist())
+        new = [i for i, v in enumerate(ids.tolist()) if v not in present]
+        if new:
+            types = []
+            for i in new:
+                vid = int(ids[i])
+                if vid not in self._type_of:
+                    key, factory = self.key_of(vid, frame.classes[frame.cls[i]])
+                    self._type_of[vid] = integ.register(key, factory())
+                types.append(self._type_of[vid])
+            rows = np.array(new, np.intp)
+            integ.add(ids[rows], np.array(types, np.intp), frame.s[rows], frame.y[rows])
+            self.entered += len(new)
+        self._rows = np.array([where[int(v)] for v in integ.ids.tolist()], np.intp)
         self._ids = ids.copy()
 
-    def states(self, frame: TrafficFrame) -> dict[str, ContactState]:
-        """Contact states of every block at the frame's time."""
-        out = {}
-        for key, rows in self._rows.items():
-            b = self.integrator.blocks[key]
-            out[key] = self.contact.evaluate(b.table, frame.s[rows], frame.y[rows], frame.speed[rows])
-        return out
+    def kinematics(self, frame: TrafficFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Front position [m], lateral position [m] and speed [m/s] of every slot."""
+        r = self._rows
+        return frame.s[r], frame.y[r], frame.speed[r]
 
 
 def _model_factory(scenario: Scenario, source: TrafficSource):
@@ -158,114 +143,6 @@ def representative_nodes(modal) -> tuple[np.ndarray, np.ndarray]:
     elems = [int(np.asarray(mesh.element_ids)[np.argmin((centres[:, 0] - x) ** 2 + (centres[:, 1] - ymid) ** 2)])
              for x in mids]
     return np.array(sorted(set(nodes))), np.array(sorted(set(elems)))
-
-
-@dataclass
-class OutputSampler:
-    """Samples at the output rate by linear interpolation between structural steps."""
-
-    every: float  # output interval in structural steps (may be fractional)
-    next_j: int = 0
-
-    def due(self, k: int) -> list[tuple[int, float]]:
-        """Output samples j with time in (k-1, k] steps, with the weight alpha of step k."""
-        out = []
-        while self.next_j * self.every <= k + 1e-9:
-            kj = self.next_j * self.every
-            alpha = 1.0 - (k - kj) if k > 0 else 1.0
-            out.append((self.next_j, min(max(alpha, 0.0), 1.0)))
-            self.next_j += 1
-        return out
-
-
-class ResponseRecorder:
-    """Modal coordinates, selected node and point displacements, vehicle contact forces.
-
-    Parameters
-    ----------
-    writer
-        The results writer.
-    modal
-        The modal model.
-    nodes
-        Node ids with histories.
-    points
-        (p, 2) deck points [m] with histories (deck coordinates).
-    vehicles
-        Vehicle ids whose contact forces are stored.
-    n_wheels
-        Largest number of wheels of a stored vehicle.
-    """
-
-    def __init__(self, writer, modal, nodes: np.ndarray, points: np.ndarray, vehicles: np.ndarray,
-                 n_wheels: int) -> None:
-        self.modal = modal
-        m = modal.n_modes
-        self.time = writer.series("time", (), "s")
-        self.q = writer.series("modal/q", (m,), "kg^0.5 m (mass-normalised modal coordinate)")
-        mesh = modal.mesh
-        self.node_idx = mesh.node_index(np.asarray(nodes)) if len(nodes) else np.zeros(0, np.intp)
-        writer.array("nodes/ids", np.asarray(nodes, np.int64), "-")
-        # vertical (uz), lateral (uy), torsional (rx) per unit modal coordinate: (n, 3, m)
-        shapes = np.asarray(modal.shapes)
-        self.node_phi = shapes[self.node_idx][:, [2, 1, 3], :] if len(nodes) else np.zeros((0, 3, m))
-        self.disp = writer.series("nodes/displacement", (len(nodes), 3), "m, m, rad",
-                                  attrs={"components": ["vertical", "lateral", "torsional"]})
-        self.points = np.asarray(points, float).reshape(-1, 2)
-        writer.array("points/xy", self.points, "m")
-        if len(self.points):
-            sh = modal.shape_at(self.points[:, 0], self.points[:, 1])
-            self.point_phi = np.stack([sh.w, sh.v, sh.rx], axis=1)  # (p, 3, m)
-        else:
-            self.point_phi = np.zeros((0, 3, m))
-        self.pdisp = writer.series("points/displacement", (len(self.points), 3), "m, m, rad",
-                                   attrs={"components": ["vertical", "lateral", "torsional"]})
-        self.veh_ids = np.asarray(vehicles, np.int64)
-        writer.array("vehicles/ids", self.veh_ids, "-")
-        self.n_wheels = n_wheels
-        self.force = writer.series("vehicles/contact_force", (len(self.veh_ids), n_wheels), "N",
-                                   attrs={"description": "vertical tyre force on the road per wheel, + downward; "
-                                                         "NaN when the vehicle is not on the path"})
-        self._q_prev: np.ndarray | None = None
-        self._f_prev: np.ndarray | None = None
-        self.extreme = np.zeros((len(nodes), 3))
-        self.extreme_time = np.zeros((len(nodes), 3))
-
-    def forces_of(self, fleet: Fleet, result: StepResult) -> np.ndarray:
-        """Vertical wheel forces of the stored vehicles (NaN when absent)."""
-        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
-        if not len(self.veh_ids):
-            return out
-        want = {int(v): i for i, v in enumerate(self.veh_ids.tolist())}
-        blocks = [b for b in fleet.integrator.blocks.values() if b.count]
-        for b, P in zip(blocks, result.contact_force):
-            for row, vid in enumerate(b.ids.tolist()):
-                i = want.get(int(vid))
-                if i is not None:
-                    vert = b.table.vertical
-                    f = P[row][vert]
-                    out[i, : len(f)] = f
-        return out
-
-    def sample(self, t: float, q: np.ndarray, forces: np.ndarray, alpha: float) -> None:
-        """Record one output sample: ``alpha`` weights the current step against the previous one."""
-        if self._q_prev is not None and alpha < 1.0:
-            q = (1.0 - alpha) * self._q_prev + alpha * q
-            forces = (1.0 - alpha) * self._f_prev + alpha * forces
-        self.time.append(np.array(t))
-        self.q.append(q[None])
-        d = self.node_phi @ q
-        self.disp.append(d[None])
-        upd = np.abs(d) > np.abs(self.extreme)
-        self.extreme = np.where(upd, d, self.extreme)
-        self.extreme_time = np.where(upd, t, self.extreme_time)
-        self.pdisp.append((self.point_phi @ q)[None])
-        self.force.append(forces[None])
-
-    def remember(self, q: np.ndarray, forces: np.ndarray) -> None:
-        """Keep the state of the step just finished (for interpolating the next samples)."""
-        self._q_prev = q.copy()
-        self._f_prev = forces.copy()
 
 
 # ---------------------------------------------------------------------------
@@ -390,9 +267,9 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
     writer = ResultsWriter(out, scenario.text, attrs, overwrite=overwrite)
     try:
         _bridge_datasets(writer, modal)
-        integ = CoupledIntegrator(modal.omega, modal.damping, dt)
         contact = DeckContact(modal, path, road)
-        fleet = Fleet(integ, contact, _model_factory(scenario, source))
+        integ = CoupledIntegrator(modal.omega, modal.damping, dt, contact)
+        fleet = Fleet(integ, _model_factory(scenario, source))
         source.reset()
         every = int(round(scenario.traffic.step / dt))
         n_warm = int(round(scenario.run.warmup / scenario.traffic.step))
@@ -401,18 +278,17 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         t0 = source.time
         frame = source.frame_at(t0)
         fleet.sync(frame)
-        integ.static_solve(fleet.states(frame))
+        integ.static_solve(*fleet.kinematics(frame)[:2])
         traffic_rec = TrafficRecorder(writer, source, t0=t0, trajectories=scenario.output.trajectories)
         traffic_rec.record(source.current if hasattr(source, "current") else frame)
         sel = _selected_vehicles(scenario, source)
-        nw = 1
-        for b in integ.blocks.values():
-            nw = max(nw, b.table.n_wheels)
+        nw = max([1] + [t.table.n_wheels for t in integ.types])
         points = np.asarray(scenario.output.points, float).reshape(-1, 2)
-        rec = ResponseRecorder(writer, modal, nodes, points, sel, nw)
+        rec = ResponseRecorder(writer, modal, nodes, points, sel, nw, elements)
+        envelope = DeckEnvelope(modal)
+        envelope.add(0.0, integ.q)
         sampler = OutputSampler(every=1.0 / (scenario.output.rate * dt))
         zero_forces = np.full((len(sel), nw), np.nan)
-        result = StepResult([], [])
         for j, alpha in sampler.due(0):
             rec.sample(0.0, integ.q, zero_forces, 1.0)
         rec.remember(integ.q, zero_forces)
@@ -428,13 +304,14 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             frame = source.frame_at(t)
             c1 = time.perf_counter()
             fleet.sync(frame)
-            states = fleet.states(frame)
+            kin = fleet.kinematics(frame)
             c2 = time.perf_counter()
-            result = integ.step(states)
+            result = integ.step(*kin)
             c3 = time.perf_counter()
+            envelope.add(k * dt, integ.q)
             due = sampler.due(k)
             if due or k % 1000 == 0:
-                forces = rec.forces_of(fleet, result)
+                forces = rec.forces_of(integ)
                 for j, alpha in due:
                     rec.sample(j / scenario.output.rate, integ.q, forces, alpha)
                 rec.remember(integ.q, forces)
@@ -446,7 +323,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
                     elif e > 1e8 * e_ref:
                         raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {k}, t = {k * dt:.4f} s")
             elif sampler.next_j * sampler.every < k + 1 + 1e-9:
-                rec.remember(integ.q, rec.forces_of(fleet, result))
+                rec.remember(integ.q, rec.forces_of(integ))
             c4 = time.perf_counter()
             timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
             if k % 500 == 0:
@@ -462,8 +339,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             "us_per_step_recorders": us[3], "vehicles_entered": fleet.entered, "vehicles_left": fleet.left,
         }
         writer.set_attrs("/", **summary)
-        writer.array("envelopes/node_extreme", rec.extreme, "m, m, rad")
-        writer.array("envelopes/node_extreme_time", rec.extreme_time, "s")
+        envelope.write(writer)
     except BaseException as exc:
         writer.fail(exc)
         source.close()

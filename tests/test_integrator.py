@@ -70,19 +70,18 @@ def simulate(modal, vehicles: list[ListedVehicle], duration: float, dt: float, a
     path = RoadPath(approach=approach, bridge=float(modal.mesh.grid_x[-1]), exit=approach, lanes=1,
                     lane_width=3.66, periodic=False)
     src = ListedTraffic(path, tuple(vehicles), 0.01)
-    integ = CoupledIntegrator(modal.omega, modal.damping, dt)
-    contact = DeckContact(modal, path, None)
-    fleet = Fleet(integ, contact, lambda vid, c: (f"v{vid}", lambda: vehicle_model(vehicles[vid])))
+    integ = CoupledIntegrator(modal.omega, modal.damping, dt, DeckContact(modal, path, None))
+    fleet = Fleet(integ, lambda vid, c: (f"v{vid}", lambda: vehicle_model(vehicles[vid])))
     frame = src.frame_at(0.0)
     fleet.sync(frame)
     if static_start:
-        integ.static_solve(fleet.states(frame))
+        integ.static_solve(*fleet.kinematics(frame)[:2])
     n = int(round(duration / dt))
     for k in range(1, n + 1):
         t = k * dt
         frame = src.frame_at(t)
         fleet.sync(frame)
-        res = integ.step(fleet.states(frame))
+        res = integ.step(*fleet.kinematics(frame))
         if record is not None:
             record(k, t, integ, fleet, res)
     return integ, fleet
@@ -141,8 +140,7 @@ def test_sprung_mass_matches_solve_ivp(beam) -> None:
     rows = []
 
     def rec(k, t, integ, fleet, res):
-        b = next(iter(integ.blocks.values()))
-        acc = b.a[0, 0] if b.count else np.nan
+        acc = integ.a[0, 0] if integ.count else np.nan
         rows.append((t, -phi_mid @ integ.q, acc))
 
     duration = L / v

@@ -1,0 +1,208 @@
+"""Recorders: what the lockstep loop stores, at the output rate or streamed every step.
+
+* :class:`OutputSampler` decides which output samples fall in a structural step
+  (linear interpolation between steps when the output interval is not a multiple of dt);
+* :class:`ResponseRecorder` stores modal coordinates, the displacement of selected
+  nodes and points and the contact forces of selected vehicles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.integrator import CoupledIntegrator
+
+
+@dataclass
+class OutputSampler:
+    """Samples at the output rate by linear interpolation between structural steps."""
+
+    every: float  # output interval in structural steps (may be fractional)
+    next_j: int = 0
+
+    def due(self, k: int) -> list[tuple[int, float]]:
+        """Output samples j with time in (k-1, k] steps, with the weight alpha of step k."""
+        out = []
+        while self.next_j * self.every <= k + 1e-9:
+            kj = self.next_j * self.every
+            alpha = 1.0 - (k - kj) if k > 0 else 1.0
+            out.append((self.next_j, min(max(alpha, 0.0), 1.0)))
+            self.next_j += 1
+        return out
+
+
+class ResponseRecorder:
+    """Modal coordinates, selected node and point displacements, vehicle contact forces.
+
+    Parameters
+    ----------
+    writer
+        The results writer.
+    modal
+        The modal model.
+    nodes
+        Node ids with histories.
+    elements
+        Element ids with stress histories.
+    points
+        (p, 2) deck points [m] with histories (deck coordinates).
+    vehicles
+        Vehicle ids whose contact forces are stored.
+    n_wheels
+        Largest number of wheels of a stored vehicle.
+    """
+
+    def __init__(self, writer, modal, nodes: np.ndarray, points: np.ndarray, vehicles: np.ndarray,
+                 n_wheels: int, elements: np.ndarray = np.zeros(0, np.int64)) -> None:
+        self.modal = modal
+        m = modal.n_modes
+        self.time = writer.series("time", (), "s")
+        self.q = writer.series("modal/q", (m,), "kg^0.5 m (mass-normalised modal coordinate)")
+        mesh = modal.mesh
+        self.node_idx = mesh.node_index(np.asarray(nodes)) if len(nodes) else np.zeros(0, np.intp)
+        writer.array("nodes/ids", np.asarray(nodes, np.int64), "-")
+        # vertical (uz), lateral (uy), torsional (rx) per unit modal coordinate: (n, 3, m)
+        shapes = np.asarray(modal.shapes)
+        self.node_phi = shapes[self.node_idx][:, [2, 1, 3], :] if len(nodes) else np.zeros((0, 3, m))
+        self.disp = writer.series("nodes/displacement", (len(nodes), 3), "m, m, rad",
+                                  attrs={"components": ["vertical", "lateral", "torsional"]})
+        self.points = np.asarray(points, float).reshape(-1, 2)
+        writer.array("points/xy", self.points, "m")
+        if len(self.points):
+            sh = modal.shape_at(self.points[:, 0], self.points[:, 1])
+            self.point_phi = np.stack([sh.w, sh.v, sh.rx], axis=1)  # (p, 3, m)
+        else:
+            self.point_phi = np.zeros((0, 3, m))
+        self.pdisp = writer.series("points/displacement", (len(self.points), 3), "m, m, rad",
+                                   attrs={"components": ["vertical", "lateral", "torsional"]})
+        self.elem_idx = mesh.element_index(np.asarray(elements)) if len(elements) else np.zeros(0, np.intp)
+        writer.array("elements/ids", np.asarray(elements, np.int64), "-")
+        self.elem_S = np.asarray(modal.stress)[self.elem_idx]  # (e, 2, 3, m)
+        self.stress = writer.series("elements/stress", (len(elements), 2, 3), "Pa",
+                                    attrs={"axes": "time, element, surface (top, bottom), "
+                                                   "component (sigma_xx, sigma_yy, tau_xy)"})
+        self.veh_ids = np.asarray(vehicles, np.int64)
+        writer.array("vehicles/ids", self.veh_ids, "-")
+        self.n_wheels = n_wheels
+        self.force = writer.series("vehicles/contact_force", (len(self.veh_ids), n_wheels), "N",
+                                   attrs={"description": "vertical tyre force on the road per wheel, + downward; "
+                                                         "NaN when the vehicle is not on the path"})
+        self._q_prev: np.ndarray | None = None
+        self._f_prev: np.ndarray | None = None
+        self.extreme = np.zeros((len(nodes), 3))
+        self.extreme_time = np.zeros((len(nodes), 3))
+
+    def forces_of(self, integ: CoupledIntegrator) -> np.ndarray:
+        """Vertical wheel forces of the stored vehicles after the last step (NaN when absent)."""
+        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        if not len(self.veh_ids) or not integ.count:
+            return out
+        slot_of = {int(v): i for i, v in enumerate(integ.ids.tolist())}
+        rows = [(i, slot_of[int(v)]) for i, v in enumerate(self.veh_ids.tolist()) if int(v) in slot_of]
+        if rows:
+            f = integ.contact_forces(np.array([r[1] for r in rows]))
+            for (i, _), fi in zip(rows, f):
+                n = min(self.n_wheels, fi.shape[0])
+                out[i, :n] = fi[:n]
+        return out
+
+    def sample(self, t: float, q: np.ndarray, forces: np.ndarray, alpha: float) -> None:
+        """Record one output sample: ``alpha`` weights the current step against the previous one."""
+        if self._q_prev is not None and alpha < 1.0:
+            q = (1.0 - alpha) * self._q_prev + alpha * q
+            forces = (1.0 - alpha) * self._f_prev + alpha * forces
+        self.time.append(np.array(t))
+        self.q.append(q[None])
+        d = self.node_phi @ q
+        self.disp.append(d[None])
+        upd = np.abs(d) > np.abs(self.extreme)
+        self.extreme = np.where(upd, d, self.extreme)
+        self.extreme_time = np.where(upd, t, self.extreme_time)
+        self.pdisp.append((self.point_phi @ q)[None])
+        self.stress.append((self.elem_S @ q)[None])
+        self.force.append(forces[None])
+
+    def remember(self, q: np.ndarray, forces: np.ndarray) -> None:
+        """Keep the state of the step just finished (for interpolating the next samples)."""
+        self._q_prev = q.copy()
+        self._f_prev = forces.copy()
+
+
+
+
+class DeckEnvelope:
+    """Envelopes (minimum and maximum, with their times) of every deck node and element.
+
+    Displacements (vertical, lateral, torsional at every node) and stresses (sigma_xx,
+    sigma_yy, tau_xy at the top and bottom of every element) are linear in the modal
+    coordinates, ``y = A q``.  The modal coordinates of every structural step are
+    buffered and the fields of a whole block are evaluated with one matrix product
+    (BLAS-3), so the envelopes are exact at the structural step at a fraction of the
+    cost of a per-step matrix-vector product; memory is one block.
+
+    Parameters
+    ----------
+    modal
+        The modal model (``shapes`` (N, 6, m) and ``stress`` (E, 2, 3, m)).
+    block
+        Steps buffered per evaluation.
+    """
+
+    def __init__(self, modal, block: int = 512) -> None:
+        shapes = np.asarray(modal.shapes)
+        N, _, m = shapes.shape
+        self.n_nodes = N
+        node_part = shapes[:, [2, 1, 3], :].reshape(N * 3, m)
+        stress = np.asarray(modal.stress)
+        self.n_elements = stress.shape[0]
+        self.A = np.ascontiguousarray(np.vstack([node_part, stress.reshape(-1, m)]))
+        R = self.A.shape[0]
+        self.block = block
+        self.Q = np.zeros((block, m))
+        self.T = np.zeros(block)
+        self.k = 0
+        self.vmin = np.full(R, np.inf)
+        self.vmax = np.full(R, -np.inf)
+        self.tmin = np.zeros(R)
+        self.tmax = np.zeros(R)
+
+    def add(self, t: float, q: np.ndarray) -> None:
+        """Buffer the modal coordinates of one step at time ``t`` [s]."""
+        self.Q[self.k] = q
+        self.T[self.k] = t
+        self.k += 1
+        if self.k == self.block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Evaluate the buffered steps and update the envelopes."""
+        k = self.k
+        if k == 0:
+            return
+        Y = self.A @ self.Q[:k].T  # (R, k)
+        i_min = Y.argmin(axis=1)
+        i_max = Y.argmax(axis=1)
+        rows = np.arange(Y.shape[0])
+        y_min = Y[rows, i_min]
+        y_max = Y[rows, i_max]
+        lo = y_min < self.vmin
+        hi = y_max > self.vmax
+        self.vmin = np.where(lo, y_min, self.vmin)
+        self.tmin = np.where(lo, self.T[i_min], self.tmin)
+        self.vmax = np.where(hi, y_max, self.vmax)
+        self.tmax = np.where(hi, self.T[i_max], self.tmax)
+        self.k = 0
+
+    def write(self, writer) -> None:
+        """Write ``/envelopes/displacement_*`` (N, 3) and ``/envelopes/stress_*`` (E, 2, 3) with their times."""
+        self.flush()
+        n3 = self.n_nodes * 3
+        shape_e = (self.n_elements, 2, 3)
+        for name, arr, unit in (("min", self.vmin, None), ("max", self.vmax, None),
+                                ("min_time", self.tmin, "s"), ("max_time", self.tmax, "s")):
+            writer.array(f"envelopes/displacement_{name}", arr[:n3].reshape(self.n_nodes, 3), unit or "m, m, rad",
+                         attrs={"components": ["vertical", "lateral", "torsional"]})
+            writer.array(f"envelopes/stress_{name}", arr[n3:].reshape(shape_e), unit or "Pa",
+                         attrs={"axes": "element, surface (top, bottom), component (sigma_xx, sigma_yy, tau_xy)"})

@@ -1,0 +1,69 @@
+"""cosim compare-traffic: the statistics (invariants, identities) and a short end-to-end run with real SUMO."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from cosim.compare import TrafficSample, _space_gaps, comparison_table, compare_traffic, parse_range
+from cosim.config import load_scenario
+from cosim.traffic.base import RoadPath, TrafficFrame
+
+from conftest import ROOT
+
+
+def test_parse_range() -> None:
+    np.testing.assert_allclose(parse_range("5:60:5"), np.arange(5, 61, 5))
+    np.testing.assert_allclose(parse_range("10,20,33"), [10, 20, 33])
+    with pytest.raises(ValueError):
+        parse_range("5:1:1")
+
+
+def test_space_gaps_and_lengths_fill_the_ring() -> None:
+    path = RoadPath(periodic=True)
+    rng = np.random.default_rng(0)
+    n = 7
+    s = np.sort(rng.uniform(-75.0, 148.7, n))
+    lengths = np.array([4.5, 8.0, 16.5])
+    cls = rng.integers(0, 3, n)
+    f = TrafficFrame(0.0, np.arange(n), cls, s, np.zeros(n), np.zeros(n), np.ones(n), np.zeros(n))
+    gaps = _space_gaps(f, path, lengths)
+    assert gaps.sum() + lengths[cls].sum() == pytest.approx(path.length, rel=1e-12)
+
+
+def test_identical_samples_have_zero_difference() -> None:
+    rng = np.random.default_rng(1)
+    a = TrafficSample("sumo", 33.0, 60.0, 22, speed={"car": rng.normal(20, 2, 500)}, gap=rng.exponential(20, 400),
+                      headway=rng.exponential(2, 100), lane_share=np.array([0.3, 0.3, 0.4]),
+                      on_bridge=rng.integers(5, 10, 60).astype(float), heavy_on_bridge=rng.integers(0, 3, 60) * 1.0,
+                      bridge_weight=rng.normal(8e5, 1e5, 60), mean_speed=20.0, flow=2000.0)
+    rows = comparison_table(a, a)
+    for r in rows:
+        assert r["sumo"] == r["ca"]
+        assert r["rel_diff"] == 0.0 or math.isnan(r["rel_diff"])
+        if not math.isnan(r["ks"]):
+            assert r["ks"] == 0.0
+
+
+@pytest.mark.sumo
+def test_compare_traffic_on_the_prototype(tmp_path) -> None:
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", ["run.warmup=30.0"])
+    path = compare_traffic(sc, tmp_path, densities=np.array([15.0, 45.0]), duration=30.0, progress=False)
+    assert path.exists()
+    with (tmp_path / "summary.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    names = [r["statistic"] for r in rows]
+    for needed in ("speed, all vehicles (mean)", "space gap (mean)", "time headway at bridge start (mean)",
+                   "lane use share, lane 0", "lane changes per vehicle-hour", "vehicles on the bridge (mean)",
+                   "heavy trucks on the bridge (mean)", "weight on the bridge (mean)", "flow (k v)"):
+        assert needed in names
+    for r in rows:
+        assert math.isfinite(float(r["sumo"])) and math.isfinite(float(r["ca"])), r
+    # both sources carry the same vehicles: the mean space gap is fixed by geometry
+    gap = next(r for r in rows if r["statistic"] == "space gap (mean)")
+    assert float(gap["sumo"]) == pytest.approx(float(gap["ca"]), rel=0.02)
+    for f in ("fundamental_diagram.png", "distributions.png", "bridge_load_time.png", "lane_use.png"):
+        assert (tmp_path / f).stat().st_size > 10_000
