@@ -123,7 +123,7 @@ def _model_factory(scenario: Scenario, source: TrafficSource):
 # ---------------------------------------------------------------------------
 
 
-def representative_nodes(modal) -> tuple[np.ndarray, np.ndarray]:
+def representative_nodes(modal, support_x: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Default nodes and elements with full histories: the report's for the prototype,
     otherwise the centreline nodes and elements nearest to each span's middle."""
     mesh = modal.mesh
@@ -133,8 +133,7 @@ def representative_nodes(modal) -> tuple[np.ndarray, np.ndarray]:
     xyz = np.asarray(mesh.node_xyz)
     gx = np.asarray(mesh.grid_x)
     ymid = 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])
-    supports = getattr(modal, "support_x", None)
-    spans = np.asarray(supports) if supports is not None else np.array([gx[0], gx[-1]])
+    spans = np.asarray(support_x) if support_x is not None and len(support_x) > 1 else np.array([gx[0], gx[-1]])
     mids = 0.5 * (spans[1:] + spans[:-1])
     nodes = [int(ids[np.argmin((xyz[:, 0] - x) ** 2 + (xyz[:, 1] - ymid) ** 2)]) for x in mids]
     enodes = np.asarray(mesh.element_nodes)
@@ -150,8 +149,25 @@ def representative_nodes(modal) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------
 
 
-def _bridge_datasets(writer, modal) -> None:
+def structure_lines(scenario: Scenario, modal) -> tuple[np.ndarray, np.ndarray]:
+    """Support-line x [m] and girder-line y [m] in deck coordinates (for plots and defaults)."""
+    gx = np.asarray(modal.mesh.grid_x)
+    gy = np.asarray(modal.mesh.grid_y)
+    if scenario.bridge.model == "prototype":
+        from cosim.bridge.prototype import grid
+
+        pgx, pgy, cols, rows = grid(scenario.bridge.prototype)
+        if len(pgx) == len(gx) and len(pgy) == len(gy):
+            return gx[cols], gy[rows]
+    if scenario.bridge.model == "beam":
+        return gx[0] + np.concatenate([[0.0], np.cumsum(scenario.bridge.spans)]), np.array([0.5 * (gy[0] + gy[-1])])
+    return np.array([gx[0], gx[-1]]), np.zeros(0)
+
+
+def _bridge_datasets(writer, modal, scenario: Scenario) -> None:
     mesh = modal.mesh
+    support_x, girder_y = structure_lines(scenario, modal)
+    writer.set_attrs("bridge", support_x=support_x, girder_y=girder_y)
     writer.array("bridge/frequencies", modal.frequencies, "Hz")
     writer.array("bridge/damping", modal.damping, "-")
     writer.array("bridge/participation", modal.participation, "kg^0.5, kg^0.5 m (Ux Uy Uz Rx Ry Rz)")
@@ -198,7 +214,7 @@ def prepare(scenario: Scenario):
         road = None
     nodes = scenario.output.nodes
     elements = scenario.output.elements
-    rep_nodes, rep_elems = representative_nodes(modal)
+    rep_nodes, rep_elems = representative_nodes(modal, structure_lines(scenario, modal)[0])
     nodes = rep_nodes if nodes is None else np.asarray(nodes)
     elements = rep_elems if elements is None else np.asarray(elements)
     known = set(np.asarray(modal.mesh.node_ids).tolist())
@@ -266,7 +282,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         attrs["sumo_seed"] = seeds.sumo_seed(scenario.run.seed)
     writer = ResultsWriter(out, scenario.text, attrs, overwrite=overwrite)
     try:
-        _bridge_datasets(writer, modal)
+        _bridge_datasets(writer, modal, scenario)
         contact = DeckContact(modal, path, road)
         integ = CoupledIntegrator(modal.omega, modal.damping, dt, contact)
         fleet = Fleet(integ, _model_factory(scenario, source))
@@ -347,13 +363,16 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
     source.close()
     path_out = writer.finish()
     _print_summary(scenario, path_out, nodes, rec, wall, summary)
+    files = None
     if scenario.output.figures if figures is None else figures:
-        try:
-            from cosim.plots import run_figures
+        from cosim.plots import run_figures
 
-            run_figures(path_out, path_out.parent / f"{path_out.stem}_figures")
-        except ImportError:  # pragma: no cover
-            pass
+        files = run_figures(path_out, path_out.parent / f"{path_out.stem}_figures")
+    if report:
+        from cosim.report import write_report
+
+        html = write_report(path_out, path_out.parent, figures=files)
+        log.info("report: %s", html)
     return path_out
 
 
