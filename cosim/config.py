@@ -179,10 +179,11 @@ class RoadConfig:
             out.append(("roughness", self.roughness, f"must be one of {', '.join(ROUGHNESS_CLASSES)} or a number"))
         if isinstance(self.roughness, float) and (self.roughness < 0 or not math.isfinite(self.roughness)):
             out.append(("roughness", self.roughness, "phi(n0) must be a finite number >= 0"))
-        given = [(k, getattr(self, k)) for k in ("roughness", "iri", "age_years") if getattr(self, k) is not None]
+        given = [k for k in ("roughness", "iri", "age_years") if getattr(self, k) is not None]
         if len(given) > 1:
-            (k1, _), (k2, v2) = given[0], given[1]
-            out.append((k2, v2, f"give only one of roughness, iri and age_years ({k1} is given too)"))
+            bad = "iri" if "iri" in given else "age_years"
+            other = [k for k in given if k != bad][0]
+            out.append((bad, getattr(self, bad), f"give only one of roughness, iri and age_years ({other} is given too)"))
         if self.iri0 is not None and self.age_years is None:
             out.append(("iri0", self.iri0, "iri0 is the initial IRI of Eq. 6b: give age_years with it"))
         if self.cesal is not None and self.cesal_per_year is not None:
@@ -334,8 +335,11 @@ class OutputConfig:
     """``[output]``: what the results file keeps."""
 
     rate: float = opt(200.0, "sampling rate of stored time histories", unit="Hz", min=0.0, min_open=True)
-    nodes: tuple[int, ...] = opt(factory=lambda: (1077, 1102, 1127), doc="deck nodes with full histories (report numbering)")
-    elements: tuple[int, ...] = opt(factory=lambda: (1062, 1087, 1112), doc="deck elements with full stress histories")
+    nodes: tuple[int, ...] | None = opt(
+        None, "deck nodes with full histories (default: the report's 1077, 1102, 1127 on the prototype, "
+        "mid-span centreline nodes otherwise)")
+    elements: tuple[int, ...] | None = opt(
+        None, "deck elements with full stress histories (default: the report's 1062, 1087, 1112 on the prototype)")
     points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories", unit="m")
     trajectories: bool = opt(True, "store vehicle trajectories at the traffic step")
     figures: bool = opt(True, "write figures next to the results file")
@@ -352,6 +356,20 @@ class FatigueConfig:
     )
     fc: float = opt(40.0e6, "concrete compressive strength f'c", unit="Pa", min=1.0e6, max=200.0e6)
     counting: str = opt("rainflow", "cycle counting of the EMTL history", choices=("rainflow", "passage"))
+    a: float = opt(0.508, "loaded length across the bridge (main-bar direction), 20 in", unit="m", min=0.0, min_open=True)
+    b: float = opt(0.254, "loaded length along traffic (distribution direction), 10 in", unit="m", min=0.0, min_open=True)
+    x_m: float = opt(0.02548, "neutral-axis depth, main (transverse) direction", unit="m", min=0.0, min_open=True)
+    x_d: float = opt(0.01699, "neutral-axis depth, distribution (longitudinal) direction", unit="m", min=0.0, min_open=True)
+    C_m: float = opt(0.05, "concrete cover of the transverse (main) bars", unit="m", min=0.0)
+    C_d: float = opt(0.0627, "concrete cover of the longitudinal (distribution) bars", unit="m", min=0.0)
+    d_m: float = opt(0.1532, "effective depth, main (transverse) bars", unit="m", min=0.0, min_open=True)
+    d_d: float = opt(0.1405, "effective depth, distribution (longitudinal) bars", unit="m", min=0.0, min_open=True)
+    C1: float = opt(0.0784, "S-N slope of the dry RC slab (Eq. 14: log S + C1 log N = log C2)", min=0.0, min_open=True, max=1.0)
+    C2: float = opt(1.52, "S-N constant of the dry RC slab (Eq. 14)", min=0.0, min_open=True)
+    P0: float = opt(1.0e5, "reference load of the equivalent cycles N_eq (Eq. 17; damage and life do not depend on it)",
+                    unit="N", min=0.0, min_open=True)
+    gate: float = opt(1.0, "rainflow hysteresis gate: reversals smaller than this are not counted", unit="N", min=0.0)
+    passage_threshold: float = opt(1.0, "passage counting: a node is loaded while |EMTL| exceeds this", unit="N", min=0.0)
 
 
 @dataclass(frozen=True)
