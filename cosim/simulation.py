@@ -303,10 +303,18 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         rec = ResponseRecorder(writer, modal, nodes, points, sel, nw, elements)
         envelope = DeckEnvelope(modal)
         envelope.add(0.0, integ.q)
+        from cosim.loads import EMTLAccumulator
+
+        emtl = EMTLAccumulator(modal.mesh, selected=modal.mesh.node_index(nodes), fatigue=scenario.fatigue, dt=dt)
+        emtl_series = writer.series("emtl/nodes", (len(nodes),), "N",
+                                    attrs={"description": "equivalent moving traffic load at /nodes/ids, "
+                                                          "negative downward"})
+        emtl_prev = np.zeros(len(nodes))
         sampler = OutputSampler(every=1.0 / (scenario.output.rate * dt))
         zero_forces = np.full((len(sel), nw), np.nan)
         for j, alpha in sampler.due(0):
             rec.sample(0.0, integ.q, zero_forces, 1.0)
+            emtl_series.append(np.zeros((1, len(nodes))))
         rec.remember(integ.q, zero_forces)
         timers = np.zeros(4)  # traffic, contact, solve, recorders
         e_ref = max(integ.bridge_energy(), 1e-12)
@@ -325,11 +333,14 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             result = integ.step(*kin)
             c3 = time.perf_counter()
             envelope.add(k * dt, integ.q)
+            emtl.add_step(result, t=k * dt)
             due = sampler.due(k)
             if due or k % 1000 == 0:
                 forces = rec.forces_of(integ)
+                emtl_now = emtl.selected_loads
                 for j, alpha in due:
                     rec.sample(j / scenario.output.rate, integ.q, forces, alpha)
+                    emtl_series.append(((1.0 - alpha) * emtl_prev + alpha * emtl_now)[None])
                 rec.remember(integ.q, forces)
                 if k % 1000 == 0:
                     integ.check_finite(k, k * dt)
@@ -340,6 +351,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
                         raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {k}, t = {k * dt:.4f} s")
             elif sampler.next_j * sampler.every < k + 1 + 1e-9:
                 rec.remember(integ.q, rec.forces_of(integ))
+            emtl_prev = emtl.selected_loads
             c4 = time.perf_counter()
             timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
             if k % 500 == 0:
@@ -356,6 +368,21 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         }
         writer.set_attrs("/", **summary)
         envelope.write(writer)
+        emtl_min = np.where(np.isfinite(emtl.emtl_min), emtl.emtl_min, 0.0)
+        emtl_min = np.minimum(emtl_min, 0.0)
+        writer.array("envelopes/emtl_min", emtl_min, "N", attrs={"description": "most negative (downward) EMTL"})
+        writer.array("envelopes/emtl_min_time", emtl.emtl_min_time, "s")
+        fat = emtl.fatigue(t0=scenario.run.duration)
+        main_fat = fat[scenario.fatigue.counting]
+        writer.array("fatigue/damage_per_hour", main_fat.damage_per_hour, "1/h",
+                     attrs={"description": "hourly fatigue damage factor gamma_0 (Eq. 18), per deck node"})
+        writer.array("fatigue/life_years", main_fat.life_years, "years")
+        for name, res in fat.items():
+            writer.array(f"fatigue/damage_per_hour_{name}", res.damage_per_hour, "1/h")
+        writer.set_attrs("fatigue", **main_fat.attrs())
+        summary["max_damage_per_hour"] = float(np.max(main_fat.damage_per_hour))
+        summary["extreme_emtl"] = float(emtl_min.min())
+        writer.set_attrs("/", **summary)
     except BaseException as exc:
         writer.fail(exc)
         source.close()
@@ -386,6 +413,9 @@ def _print_summary(scenario: Scenario, path: Path, nodes: np.ndarray, rec: Respo
     log.info("per step: traffic %.1f us, contact %.1f us, solve %.1f us, recorders %.1f us",
              summary["us_per_step_traffic"], summary["us_per_step_contact"], summary["us_per_step_solve"],
              summary["us_per_step_recorders"])
+    log.info("extreme EMTL %.4g N, largest hourly damage factor %.4g", summary["extreme_emtl"],
+             summary["max_damage_per_hour"])
     if math.isfinite(summary["realtime_factor"]):
         print(f"{scenario.run.name}: {scenario.run.duration:g} s simulated, wall {wall:.1f} s, "
-              f"real-time factor {summary['realtime_factor']:.2f}")
+              f"real-time factor {summary['realtime_factor']:.2f}; extreme EMTL {summary['extreme_emtl'] / 1e3:.1f} kN, "
+              f"largest hourly damage factor {summary['max_damage_per_hour']:.3g}")
