@@ -1,0 +1,44 @@
+"""The README stays a user's document that matches the code."""
+
+from __future__ import annotations
+
+import re
+
+from cosim.cli import build_parser
+from cosim.config import Scenario
+from cosim.schema import describe
+
+from conftest import ROOT
+
+README = (ROOT / "README.md").read_text()
+
+
+def test_every_scenario_key_is_documented() -> None:
+    missing = [k for k, *_ in describe(Scenario) if f"`{k}`" not in README]
+    assert not missing, f"README does not document: {missing}"
+
+
+def test_quick_start_is_two_commands_and_ci_runs_the_test_command() -> None:
+    block = README.split("## Quick start", 1)[1].split("```bash", 1)[1].split("```", 1)[0]
+    cmds = [line for line in block.strip().splitlines() if line.strip()]
+    assert len(cmds) == 2
+    assert cmds[0].startswith("pip install .") and "cosim run scenarios/prototype.toml" in cmds[0]
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert cmds[1] in ci
+
+
+def test_every_subcommand_is_documented() -> None:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name in sub.choices:
+        assert f"cosim {name}" in README, name
+
+
+def test_no_absolute_paths_of_this_machine() -> None:
+    for path in list(ROOT.glob("**/*.py")) + list(ROOT.glob("**/*.toml")) + [ROOT / "README.md"]:
+        if ".git" in path.parts or "build" in path.parts:
+            continue
+        if path.name == "test_readme.py":
+            continue
+        text = path.read_text(errors="ignore")
+        assert not re.search(r"/work/|/root/\.|/tmp/pytest", text), path

@@ -1,0 +1,129 @@
+"""``cosim run`` end to end: the prototype with SUMO and with the CA, the results file, partial files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.config import load_scenario
+from cosim.errors import DivergenceError
+from cosim.simulation import run_simulation
+
+from conftest import ROOT
+
+PROTO = ROOT / "scenarios" / "prototype.toml"
+DURATION = float(os.environ.get("COSIM_TEST_DURATION", "20.0"))
+
+REQUIRED = {
+    "time": "s", "modal/q": None, "nodes/ids": "-", "nodes/displacement": "m, m, rad", "points/xy": "m",
+    "points/displacement": "m, m, rad", "elements/ids": "-", "elements/stress": "Pa",
+    "vehicles/ids": "-", "vehicles/contact_force": "N", "bridge/frequencies": "Hz", "bridge/participation": None,
+    "bridge/deck/node_ids": "-", "bridge/deck/node_xyz": "m", "bridge/deck/element_ids": "-",
+    "bridge/deck/element_nodes": "-", "envelopes/displacement_min": "m, m, rad", "envelopes/displacement_max": "m, m, rad",
+    "envelopes/stress_min": "Pa", "envelopes/stress_max": "Pa", "traffic/vehicles": None, "traffic/trajectories": None,
+}
+
+
+def _check_file(path, n_modes: int = 30) -> None:
+    with h5py.File(path) as f:
+        assert f.attrs["complete"] and f.attrs["format_version"] == 1
+        for name, unit in REQUIRED.items():
+            assert name in f, name
+            assert "units" in f[name].attrs, name
+            if unit is not None:
+                assert f[name].attrs["units"] == unit, name
+        for name in ("traffic/vehicles", "traffic/trajectories"):
+            json.loads(f[name].attrs["units"])
+        nt = len(f["time"])
+        assert nt == int(round(DURATION * 200)) + 1
+        np.testing.assert_allclose(np.diff(f["time"][...]), 1 / 200.0, rtol=1e-9)
+        assert f["modal/q"].shape == (nt, n_modes)
+        assert f["nodes/displacement"].shape == (nt, 3, 3)
+        assert list(f["nodes/ids"][...]) == [1077, 1102, 1127]
+        assert list(f["elements/ids"][...]) == [1062, 1087, 1112]
+        d = f["nodes/displacement"][...]
+        assert np.isfinite(d).all()
+        # traffic loads the deck downward: the middle of the main span deflects down by about a millimetre
+        assert -5e-3 < d[:, 1, 0].min() < -2e-4
+        env = f["envelopes/displacement_min"][...]
+        ids = list(f["bridge/deck/node_ids"][...])
+        # the envelope is taken at every structural step: never above the sampled history
+        assert env[ids.index(1102), 0] <= d[:, 1, 0].min() + 1e-12
+        cf = f["vehicles/contact_force"][...]
+        assert np.isfinite(cf).any() and np.nanmin(cf) > -1.0  # tyres push (a wheel may unload, not pull much)
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+@pytest.mark.parametrize("source", ["sumo", "ca"])
+def test_prototype_runs_with_sumo_and_ca(tmp_path, source: str) -> None:
+    over = [f"run.duration={DURATION}", "run.warmup=30.0", f"traffic.source={source}"]
+    if source == "ca":
+        over.append("traffic.step=1.0")
+    out = tmp_path / f"{source}.h5"
+    rc = main(["-q", "run", str(PROTO), "-o", str(out), "--no-figures", "--no-report"] + [a for o in over
+                                                                                      for a in ("--set", o)])
+    assert rc == 0
+    _check_file(out)
+
+
+def test_refuses_to_overwrite_and_validates_first(tmp_path, capsys) -> None:
+    out = tmp_path / "x.h5"
+    out.write_bytes(b"mine")
+    rc = main(["run", str(PROTO), "-o", str(out)])
+    assert rc == 2 and out.read_bytes() == b"mine"
+    assert "--overwrite" in capsys.readouterr().err
+    rc = main(["run", str(PROTO), "-o", str(tmp_path / "y.h5"), "--set", "output.nodes=[99999]"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "output.nodes" in err and "99999" in err
+    assert not (tmp_path / "y.h5").exists()
+
+
+def test_divergence_names_step_time_and_vehicle() -> None:
+    from cosim.integrator import CoupledIntegrator
+    from cosim.interaction import DeckContact
+    from cosim.vehicles.models import vehicle_model
+
+    sc = load_scenario(ROOT / "scenarios" / "verification" / "sprung_mass_beam.toml")
+    from cosim.bridge.modal import modal_model_from_config
+    from cosim.traffic import road_path
+
+    modal = modal_model_from_config(sc.bridge, sc.base_dir)
+    integ = CoupledIntegrator(modal.omega, modal.damping, 1e-3, DeckContact(modal, road_path(sc), None))
+    t = integ.register("car", vehicle_model("car"))
+    integ.add(np.array([7]), np.array([t]), np.array([-5.0]), np.array([0.0]))
+    integ.u[0, 0] = np.nan
+    with pytest.raises(DivergenceError, match=r"step 12, t = 0\.012000 s: vehicle 7 \(car\)"):
+        integ.check_finite(12, 0.012)
+
+
+@pytest.mark.sumo
+def test_interrupt_leaves_a_valid_partial_file(tmp_path) -> None:
+    out = tmp_path / "int.h5"
+    env = dict(os.environ)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim.cli", "-q", "run", str(PROTO), "-o", str(out), "--no-figures", "--no-report",
+         "--set", "run.duration=600.0", "--set", "run.warmup=10.0"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    partial = tmp_path / "int.partial.h5"
+    deadline = time.time() + 120
+    while not partial.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(4.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert not out.exists() and partial.exists()
+    with h5py.File(partial) as f:
+        assert not f.attrs["complete"]
+        assert "KeyboardInterrupt" in f.attrs["error"]
+        assert len(f["time"]) > 0 and np.isfinite(f["modal/q"][...]).all()
