@@ -13,7 +13,7 @@ def road_path(scenario: Scenario) -> RoadPath:
     t = scenario.traffic
     return RoadPath(
         approach=scenario.road.approach_length, bridge=scenario.bridge.length, exit=scenario.road.exit,
-        lanes=t.lanes, lane_width=t.lane_width, periodic=t.boundary == "periodic" or t.source == "ca",
+        lanes=t.lanes, lane_width=t.lane_width, periodic=(t.boundary == "periodic" and t.source != "listed") or t.source == "ca",
     )
 
 
