@@ -341,6 +341,8 @@ class OutputConfig:
     elements: tuple[int, ...] | None = opt(
         None, "deck elements with full stress histories (default: the report's 1062, 1087, 1112 on the prototype)")
     points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories", unit="m")
+    deck: bool = opt(True, "deck-wide outputs: envelopes of every node and element, EMTL at every node, fatigue "
+                     "(false: only the selected histories; faster)")
     trajectories: bool = opt(True, "store vehicle trajectories at the traffic step")
     figures: bool = opt(True, "write figures next to the results file")
 

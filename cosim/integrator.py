@@ -29,17 +29,42 @@ batched numpy operations whatever the mix of types; only vehicles with a wheel
 on the deck enter the condensation.  The scheme is unconditionally stable,
 second-order accurate and conserves the energy of an undamped linear system
 with constant matrices.
+
+Backends: ``backend="numpy"`` is the reference implementation (batched numpy
+operations, above); ``backend="numba"`` (the default when numba is installed)
+runs the same step as one compiled call, :func:`cosim.kernels.coupled_step`,
+which fuses contact geometry, roughness, shape functions, condensation, solve,
+recovery and tyre forces (about 18x faster on the prototype; equal to round-off).
+On the numba backend the state arrays ``q, qd, qdd, u, v, a`` are updated in
+place and the arrays of the returned :class:`StepResult` are views of buffers
+that the next step overwrites: copy what you keep.
 """
 
 from __future__ import annotations
 
+import logging
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
+from cosim import kernels
 from cosim.errors import DivergenceError
 from cosim.interaction import ContactTable, DeckContact, contact_table
 from cosim.vehicles.models import VehicleModel
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("numba", "numpy")
+"""Implementations of :meth:`CoupledIntegrator.step`: compiled kernels or the numpy reference."""
+
+
+def default_backend() -> str:
+    """``$COSIM_BACKEND`` if set, else ``"numba"`` when numba is importable, else ``"numpy"``."""
+    env = os.environ.get("COSIM_BACKEND", "").strip().lower()
+    if env:
+        return env
+    return "numba" if kernels.HAVE_NUMBA else "numpy"
 
 
 @dataclass(eq=False)
@@ -91,6 +116,9 @@ class StepResult:
         (p,) its tyre force on the deck [N], positive downward (equivalent wheel load, Eq. 10-11).
     deck_vehicle
         (p,) slot of the vehicle of each of these contacts.
+
+    On the numba backend the arrays are views of buffers reused by the next step
+    (consume them at once, or copy).
     """
 
     deck_s: np.ndarray
@@ -112,9 +140,14 @@ class CoupledIntegrator:
         Time step [s].
     contact
         Evaluates modal values and roughness at the contacts.
+    backend
+        ``"numba"`` (compiled step) or ``"numpy"`` (reference); default :func:`default_backend`.
+        ``"numba"`` falls back to ``"numpy"`` (with a warning) when numba is missing or the road
+        profile is not a :class:`~cosim.road.RoadProfile`.
     """
 
-    def __init__(self, omega: np.ndarray, zeta: np.ndarray, dt: float, contact: DeckContact) -> None:
+    def __init__(self, omega: np.ndarray, zeta: np.ndarray, dt: float, contact: DeckContact,
+                 backend: str | None = None) -> None:
         self.omega = np.asarray(omega, float)
         self.zeta = np.asarray(zeta, float)
         self.dt = float(dt)
@@ -130,7 +163,39 @@ class CoupledIntegrator:
         self._type_index: dict[str, int] = {}
         self.n = 1  # padded DOF count (at least 1 so indexing works with force-only models)
         self.nc = 1  # padded contact count
+        self._last = None
+        self._force_all: np.ndarray | None = None
+        # [sweep limit, sweeps, direct solves, steps] of the compiled modal solve (cosim.kernels.coupled_step)
+        self.solver_stats = np.array([kernels.MAX_SWEEPS, 0, 0, 0], np.int64)
+        self.backend = self._choose_backend(backend)
         self._empty_fleet()
+        if self.backend == "numba":
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the compiled kernels now (from numba's cache, or compile them: seconds, once per machine),
+        so the first structural step is not the one that pays."""
+        e = np.zeros(0)
+        kernels.coupled_step(e, e, e, self.vtype, self.q.copy(), self.qd.copy(), self.qdd.copy(), self.u.copy(),
+                             self.v.copy(), self.a.copy(), self._Xd, self._Xdi, self._Xt, self._Xti, self._out_f,
+                             self._out_i, self._force_all, self.solver_stats.copy())
+        kernels.warm_up_kinematics()
+
+    def _choose_backend(self, backend: str | None) -> str:
+        want = default_backend() if backend is None else str(backend).lower()
+        if want not in BACKENDS:
+            raise ValueError(f"integrator backend {want!r}: must be one of {', '.join(BACKENDS)}")
+        if want == "numba":
+            if not kernels.HAVE_NUMBA:
+                log.warning("integrator backend: numba requested but not installed, using numpy")
+                return "numpy"
+            data = self.contact.kernel_data()
+            if data is None:
+                log.warning("integrator backend: the road profile has no grid for the compiled kernel, using numpy")
+                return "numpy"
+            self._Xd, self._Xdi = data
+        log.info("integrator backend: %s", "numba (compiled step kernel)" if want == "numba" else "numpy (reference)")
+        return want
 
     # -- vehicle types and slots ---------------------------------------------
     def _empty_fleet(self) -> None:
@@ -140,7 +205,7 @@ class CoupledIntegrator:
         self.u = np.zeros((0, n))
         self.v = np.zeros((0, n))
         self.a = np.zeros((0, n))
-        self._gather()
+        self._build_type_arrays()
 
     def register(self, key: str, model: VehicleModel) -> int:
         """Index of the type ``key`` (built from ``model`` the first time)."""
@@ -212,12 +277,19 @@ class CoupledIntegrator:
             self.T_dof[i, :tc] = np.where(tb.dof >= 0, tb.dof, 0)
             self.T_track[i, :tc] = tb.track
         self.T_a = self.T_k + 2.0 * self.T_c / self.dt
+        # packed tables of the compiled step (cosim.kernels.coupled_step)
+        self.T_f = np.ascontiguousarray(np.stack([self.T_k, self.T_c, self.T_a, self.T_static, self.T_xoff,
+                                                  self.T_yoff], axis=1).reshape(K, 6, nc))
+        self.T_i = np.ascontiguousarray(np.stack([self.T_vert & self.T_active, self.T_dof, self.T_track],
+                                                 axis=1).reshape(K, 3, nc).astype(np.int64))
+        self.T_dims = np.array([[t.model.n_dof, t.table.n] for t in self.types], np.int64).reshape(K, 2)
+        if self.backend == "numba":
+            self._Xt, self._Xti = kernels.pack_types(self.dt, np.diag(self.S0), self.c_b, self.T_HA, self.T_P,
+                                                     self.T_W, self.T_f, self.T_i, self.T_dims)
         self._gather()
 
     def _gather(self) -> None:
         """Per-slot copies of the type constants (refreshed when vehicles enter or leave)."""
-        if not self.types:
-            return
         t = self.vtype
         self.V_HA, self.V_P, self.V_W = self.T_HA[t], self.T_P[t], self.T_W[t]
         self.V_k, self.V_c, self.V_a, self.V_static = self.T_k[t], self.T_c[t], self.T_a[t], self.T_static[t]
@@ -225,6 +297,13 @@ class CoupledIntegrator:
         self.V_vert, self.V_active = self.T_vert[t], self.T_active[t]
         self.V_dof, self.V_track = self.T_dof[t], self.T_track[t]
         self.V_fstatic = np.where(self.V_vert, self.V_static, 0.0)
+        if self.backend == "numba":  # output buffers of the compiled step
+            nv = len(t)
+            self.vtype = np.ascontiguousarray(self.vtype, np.int64)
+            self._out_f = np.zeros((3, nv * self.nc))
+            self._out_i = np.zeros(nv * self.nc, np.int64)
+            self._force_all = np.full((nv, self.nc), np.nan)
+            self._stepped = False
 
     def add(self, ids: np.ndarray, types: np.ndarray, s_front: np.ndarray, y: np.ndarray) -> None:
         """Add vehicles at static equilibrium on the (rigid, rough) road under them.
@@ -351,7 +430,26 @@ class CoupledIntegrator:
         s_front, y, speed
             (nv,) per vehicle slot: front bumper path position [m], lateral position [m],
             speed [m/s] at t_{n+1}.
+
+        Returns
+        -------
+        The vertical contacts on the deck and their tyre forces (:class:`StepResult`).
         """
+        if self.backend == "numba":
+            return self._step_numba(s_front, y, speed)
+        return self._step_numpy(s_front, y, speed)
+
+    def _step_numba(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray) -> StepResult:
+        """:meth:`step` as one compiled call (:func:`cosim.kernels.coupled_step`); state updated in place."""
+        of = self._out_f
+        p = kernels.coupled_step(s_front, y, speed, self.vtype, self.q, self.qd, self.qdd, self.u, self.v, self.a,
+                                 self._Xd, self._Xdi, self._Xt, self._Xti, of, self._out_i, self._force_all,
+                                 self.solver_stats)
+        self._stepped = True
+        return StepResult(of[0, :p], of[1, :p], of[2, :p], self._out_i[:p])
+
+    def _step_numpy(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray) -> StepResult:
+        """:meth:`step` in batched numpy operations (the reference implementation)."""
         h = self.dt
         q, qd, qdd = self.q, self.qd, self.qdd
         qpred = (2.0 / h) * q + qd
@@ -407,6 +505,10 @@ class CoupledIntegrator:
 
     def contact_forces(self, slots: np.ndarray) -> np.ndarray:
         """Vertical tyre forces [N, + down] of the vehicles in ``slots`` after the last step, (k, nc) (NaN padding)."""
+        if self.backend == "numba":
+            if not self._stepped:
+                raise RuntimeError("contact_forces() before the first step")
+            return self._force_all[np.asarray(slots, np.intp)]
         s, yc, r, r_rate, veh_on, phi, phi_v = self._last
         out = np.full((len(slots), self.nc), np.nan)
         pos = {int(v): i for i, v in enumerate(veh_on.tolist())}

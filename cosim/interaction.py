@@ -129,6 +129,37 @@ class DeckContact:
         self.lateral = np.ascontiguousarray(modal.lateral)  # (N, m)
         self.plate = modal.kind == "plate"
 
+    def kernel_data(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Deck, path and road constants of the compiled step, packed by :func:`cosim.kernels.pack_deck`.
+
+        Returns
+        -------
+        ``(Xd, Xdi)`` (float and int arrays), or ``None`` when the road is not a gridded
+        :class:`~cosim.road.RoadProfile` (an object with ``evaluate`` only), which the kernel
+        cannot evaluate.
+        """
+        from cosim import kernels
+
+        par = np.zeros(kernels.N_PAR)
+        par[kernels.P_PERIODIC] = 1.0 if self.path.periodic else 0.0
+        par[kernels.P_SMIN] = self.path.s_min
+        par[kernels.P_PLEN] = self.path.length
+        par[kernels.P_X0], par[kernels.P_YMID], par[kernels.P_LEN] = self.x0, self.y_mid, self.length
+        par[kernels.P_YLO], par[kernels.P_YHI] = self.y_lo, self.y_hi
+        if self.road is None:
+            rr = rd = np.zeros((2, 1))
+        else:
+            # the profile's grid and exact slopes (RoadProfile.evaluate interpolates the same arrays)
+            grid_r, grid_d = getattr(self.road, "_r", None), getattr(self.road, "_d", None)
+            if grid_r is None or grid_d is None or not hasattr(self.road, "origin"):
+                return None
+            rr, rd = np.asarray(grid_r, np.float64), np.asarray(grid_d, np.float64)
+            par[kernels.P_ROAD] = 1.0
+            par[kernels.P_ORIGIN], par[kernels.P_DX] = float(self.road.origin), float(self.road.dx)
+        return kernels.pack_deck(par, np.asarray(self.gx, np.float64), np.asarray(self.gy, np.float64),
+                                 np.asarray(self.coef, np.float64), self.enodes, np.asarray(self.lateral, np.float64),
+                                 rr, rd)
+
     def on_deck(self, s: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whether path positions ``s`` [m] and lateral positions ``y`` [m] are on the deck."""
         return (s >= 0.0) & (s <= self.length) & (y >= self.y_lo) & (y <= self.y_hi)

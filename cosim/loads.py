@@ -46,6 +46,29 @@ from cosim.config import FatigueConfig
 P_REF = 1.0e5
 """Default normalising load of the Miner sums [N]."""
 
+try:  # compiled per-step counting (cosim.kernels_fatigue); the numpy code below is the reference
+    from cosim import kernels_fatigue as _kf
+
+    _HAVE_FATIGUE_KERNELS = bool(_kf.HAVE_NUMBA)
+except ImportError:  # pragma: no cover
+    _kf = None
+    _HAVE_FATIGUE_KERNELS = False
+
+BACKENDS = ("auto", "numba", "numpy")
+"""Per-step counting backends: ``"numba"`` (the compiled kernels of :mod:`cosim.kernels_fatigue`),
+``"numpy"`` (the reference implementation) or ``"auto"`` (numba when it is installed)."""
+
+
+def _resolve_backend(backend: str) -> str:
+    """``"numba"`` or ``"numpy"`` for a ``backend`` argument (see :data:`BACKENDS`)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "numba" and not _HAVE_FATIGUE_KERNELS:
+        raise ValueError("backend='numba' needs numba (pip install numba)")
+    if backend == "auto":
+        return "numba" if _HAVE_FATIGUE_KERNELS else "numpy"
+    return backend
+
 
 class _Sums:
     """Per-node cycle accumulators: Miner sum, cycle count and optional range histogram."""
@@ -103,7 +126,11 @@ class StreamingRainflow:
         ``bins.size + 1`` bins (-inf, e0), [e0, e1), ..., [e_last, inf).
     flush_size
         Turning points are buffered and counted in batches of about this many (vectorised over the
-        nodes of a batch); the result does not depend on it.
+        nodes of a batch); the result does not depend on it.  Numpy backend only.
+    backend
+        ``"auto"`` (compiled when numba is installed), ``"numba"`` or ``"numpy"`` (the reference);
+        the compiled :func:`cosim.kernels_fatigue.rainflow_step` counts every turning point at once,
+        with the same sums to the bit.
 
     Notes
     -----
@@ -117,7 +144,7 @@ class StreamingRainflow:
     """
 
     def __init__(self, n: int, C1: float = 0.0784, gate: float = 1.0, P_ref: float = P_REF,
-                 bins: np.ndarray | None = None, flush_size: int = 65536) -> None:
+                 bins: np.ndarray | None = None, flush_size: int = 65536, backend: str = "auto") -> None:
         if gate < 0:
             raise ValueError(f"gate must be >= 0, got {gate}")
         self.n = int(n)
@@ -138,10 +165,34 @@ class StreamingRainflow:
         self._fresh = np.ones(self.n, dtype=bool)  # no reversal yet: rising from the start, band [lo, cs]
         self._lo = np.zeros(self.n)
         self._n_fresh = self.n
+        self.backend = _resolve_backend(backend)
+        self._info = np.zeros(4, dtype=np.int64)  # kernel: max depth, fresh nodes, reversals of the step
+        h = self._sums.hist
+        self._kargs_hist = (np.zeros((1, 1)) if h is None else h, h is not None,
+                            np.zeros(0) if self._sums.bins is None else self._sums.bins)
+
+    def _ensure_capacity(self) -> None:
+        """Grow the stack so that one compiled step (at most two pushes per node) fits."""
+        need = int(self._info[0]) + 2
+        if need > self._stack.shape[1]:
+            grown = np.zeros((self.n, max(2 * self._stack.shape[1], need)))
+            grown[:, :self._stack.shape[1]] = self._stack
+            self._stack = grown
 
     # -- streaming -----------------------------------------------------------------------------
     def update(self, x: np.ndarray) -> None:
         """Feed one sample (n,) [N] of every node."""
+        if self.backend == "numba":
+            self._ensure_capacity()
+            sm = self._sums
+            h, has_h, b = self._kargs_hist
+            rev = _kf.rainflow_step(np.ascontiguousarray(x, dtype=float).reshape(self.n), self.n_samples == 0,
+                                    self.gate, self._s, self._cs, self._lo, self._fresh, self._stack, self._depth,
+                                    sm.Z, sm.count, h, has_h, b, sm.m, sm.P_ref, self._info)
+            self.n_samples += 1
+            self.n_turning_points += rev
+            self._n_fresh = int(self._info[1])
+            return
         if self.n_samples == 0:
             x = np.array(x, dtype=float).reshape(self.n)
             self._stack[:, 0] = x
@@ -322,11 +373,13 @@ class PassageCounter:
     bins
         Optional increasing peak bin edges [N] for :meth:`histogram`.
     flush_size
-        Closed passages are buffered and accumulated in batches of this many.
+        Closed passages are buffered and accumulated in batches of this many (numpy backend).
+    backend
+        ``"auto"``, ``"numba"`` (:func:`cosim.kernels_fatigue.passage_step`) or ``"numpy"``.
     """
 
     def __init__(self, n: int, C1: float = 0.0784, threshold: float = 1.0, P_ref: float = P_REF,
-                 bins: np.ndarray | None = None, flush_size: int = 65536) -> None:
+                 bins: np.ndarray | None = None, flush_size: int = 65536, backend: str = "auto") -> None:
         self.n = int(n)
         self.flush_size = int(flush_size)
         self._pend_idx: list[np.ndarray] = []
@@ -339,10 +392,20 @@ class PassageCounter:
         self._sums = _Sums(self.n, 1.0 / C1, self.P_ref, bins)
         self._inside = np.zeros(self.n, dtype=bool)
         self._peak = np.zeros(self.n)
+        self.backend = _resolve_backend(backend)
+        h = self._sums.hist
+        self._kargs_hist = (np.zeros((1, 1)) if h is None else h, h is not None,
+                            np.zeros(0) if self._sums.bins is None else self._sums.bins)
 
     def update(self, x: np.ndarray) -> None:
         """Feed one sample (n,) [N] of every node."""
         self.n_samples += 1
+        if self.backend == "numba":
+            sm = self._sums
+            h, has_h, b = self._kargs_hist
+            _kf.passage_step(np.ascontiguousarray(x, dtype=float).reshape(self.n), self.threshold, self._inside,
+                             self._peak, sm.Z, sm.count, h, has_h, b, sm.m, sm.P_ref)
+            return
         a = np.abs(x)
         np.maximum(self._peak, a, out=self._peak)  # unloaded nodes keep a stale peak <= threshold: harmless
         loaded = a > self.threshold
@@ -389,6 +452,15 @@ class PassageCounter:
         return self._closed().hist
 
 
+try:  # the compiled distribution (same arithmetic, bit-identical); numpy below otherwise
+    from cosim.kernels import HAVE_NUMBA as _HAVE_NUMBA
+    from cosim.kernels import grid_distribute as _grid_distribute
+
+    _KERNEL = _grid_distribute if _HAVE_NUMBA else None
+except ImportError:  # pragma: no cover
+    _KERNEL = None
+
+
 class GridDistributor:
     """Bilinear distribution of point loads to the nodes of a structured deck grid (fast path).
 
@@ -408,6 +480,7 @@ class GridDistributor:
     def __init__(self, mesh) -> None:
         gx = np.asarray(mesh.grid_x, dtype=float)
         gy = np.asarray(mesh.grid_y, dtype=float)
+        self._gx, self._gy = np.ascontiguousarray(gx), np.ascontiguousarray(gy)
         self.n = int(gx.size * gy.size)
         self._gx_in, self._gy_in = gx[1:-1], gy[1:-1]
         self._x0, self._dx = gx[:-1], np.diff(gx)
@@ -418,7 +491,20 @@ class GridDistributor:
         self._off = np.array([0, 1, nc, nc + 1])[:, None]
 
     def __call__(self, x: np.ndarray, y: np.ndarray, P: np.ndarray) -> np.ndarray:
-        """Node loads (N,) [N] (same sign as P) of point loads P (p,) [N] at (x, y) (p,) [m]."""
+        """Node loads (N,) [N] (same sign as P) of point loads P (p,) [N] at (x, y) (p,) [m].
+
+        With numba the compiled :func:`cosim.kernels.grid_distribute` does the same arithmetic in
+        the same order (bit-identical, tested); otherwise the numpy form below.
+        """
+        if _KERNEL is not None:
+            out = np.empty(self.n)
+            _KERNEL(np.ascontiguousarray(x, dtype=float).ravel(), np.ascontiguousarray(y, dtype=float).ravel(),
+                    np.ascontiguousarray(P, dtype=float).ravel(), self._gx, self._gy, 1.0, out)
+            return out
+        return self.numpy(x, y, P)
+
+    def numpy(self, x: np.ndarray, y: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The pure-numpy distribution (reference of the compiled one)."""
         x = np.asarray(x, dtype=float).ravel()
         y = np.asarray(y, dtype=float).ravel()
         i = np.searchsorted(self._gx_in, x, side="right")

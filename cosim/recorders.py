@@ -91,38 +91,74 @@ class ResponseRecorder:
                                                          "NaN when the vehicle is not on the path"})
         self._q_prev: np.ndarray | None = None
         self._f_prev: np.ndarray | None = None
+        self._block = 256
+        self._nbuf = 0
+        self._buf_q: np.ndarray | None = None
         self.extreme = np.zeros((len(nodes), 3))
         self.extreme_time = np.zeros((len(nodes), 3))
 
     def forces_of(self, integ: CoupledIntegrator) -> np.ndarray:
         """Vertical wheel forces of the stored vehicles after the last step (NaN when absent)."""
-        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
         if not len(self.veh_ids) or not integ.count:
-            return out
-        slot_of = {int(v): i for i, v in enumerate(integ.ids.tolist())}
-        rows = [(i, slot_of[int(v)]) for i, v in enumerate(self.veh_ids.tolist()) if int(v) in slot_of]
-        if rows:
-            f = integ.contact_forces(np.array([r[1] for r in rows]))
-            for (i, _), fi in zip(rows, f):
-                n = min(self.n_wheels, fi.shape[0])
-                out[i, :n] = fi[:n]
+            return np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        if getattr(self, "_slots_of", None) is not integ.ids:  # the fleet changed (integ.ids is replaced then)
+            slot_of = {int(v): i for i, v in enumerate(integ.ids.tolist())}
+            pairs = [(i, slot_of[int(v)]) for i, v in enumerate(self.veh_ids.tolist()) if int(v) in slot_of]
+            self._rows_out = np.array([p[0] for p in pairs], np.intp)
+            self._rows_slot = np.array([p[1] for p in pairs], np.intp)
+            self._all_present = len(pairs) == len(self.veh_ids)  # then rows_out is 0, 1, 2, ...
+            self._slots_of = integ.ids
+        if not len(self._rows_slot):
+            return np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        f = integ.contact_forces(self._rows_slot)  # a new (k, nc) array, NaN beyond each vehicle's wheels
+        if self._all_present and f.shape[1] >= self.n_wheels:
+            return f[:, : self.n_wheels]
+        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        n = min(self.n_wheels, f.shape[1])
+        out[self._rows_out, :n] = f[:, :n]
         return out
 
     def sample(self, t: float, q: np.ndarray, forces: np.ndarray, alpha: float) -> None:
-        """Record one output sample: ``alpha`` weights the current step against the previous one."""
+        """Record one output sample: ``alpha`` weights the current step against the previous one.
+
+        Samples are buffered; the node, point and element histories of a block of samples are
+        evaluated together (one matrix product each) by :meth:`flush`.
+        """
         if self._q_prev is not None and alpha < 1.0:
             q = (1.0 - alpha) * self._q_prev + alpha * q
             forces = (1.0 - alpha) * self._f_prev + alpha * forces
-        self.time.append(np.array(t))
-        self.q.append(q[None])
-        d = self.node_phi @ q
-        self.disp.append(d[None])
-        upd = np.abs(d) > np.abs(self.extreme)
-        self.extreme = np.where(upd, d, self.extreme)
-        self.extreme_time = np.where(upd, t, self.extreme_time)
-        self.pdisp.append((self.point_phi @ q)[None])
-        self.stress.append((self.elem_S @ q)[None])
-        self.force.append(forces[None])
+        if self._buf_q is None:
+            self._buf_q = np.zeros((self._block, len(q)))
+            self._buf_t = np.zeros(self._block)
+            self._buf_f = np.zeros((self._block, *forces.shape))
+        k = self._nbuf
+        self._buf_q[k] = q
+        self._buf_t[k] = t
+        self._buf_f[k] = forces
+        self._nbuf = k + 1
+        if self._nbuf == self._block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered samples (called automatically; call it before closing the file)."""
+        k = self._nbuf
+        if k == 0:
+            return
+        Q, T = self._buf_q[:k], self._buf_t[:k]
+        self.time.append(T)
+        self.q.append(Q)
+        d = np.einsum("ncm,km->knc", self.node_phi, Q)
+        self.disp.append(d)
+        if len(d):
+            i = np.abs(d).argmax(axis=0)
+            best = np.take_along_axis(d, i[None], axis=0)[0]
+            upd = np.abs(best) > np.abs(self.extreme)
+            self.extreme = np.where(upd, best, self.extreme)
+            self.extreme_time = np.where(upd, T[i], self.extreme_time)
+        self.pdisp.append(np.einsum("pcm,km->kpc", self.point_phi, Q))
+        self.stress.append(np.einsum("escm,km->kesc", self.elem_S, Q))
+        self.force.append(self._buf_f[:k].copy())
+        self._nbuf = 0
 
     def remember(self, q: np.ndarray, forces: np.ndarray) -> None:
         """Keep the state of the step just finished (for interpolating the next samples)."""
@@ -157,10 +193,11 @@ class DeckEnvelope:
         node_part = shapes[:, [2, 1, 3], :].reshape(N * 3, m)
         stress = np.asarray(modal.stress)
         self.n_elements = stress.shape[0]
-        self.A = np.ascontiguousarray(np.vstack([node_part, stress.reshape(-1, m)]))
+        # float32 halves the memory traffic of the block product (envelopes to ~1e-7 relative)
+        self.A = np.ascontiguousarray(np.vstack([node_part, stress.reshape(-1, m)]), dtype=np.float32)
         R = self.A.shape[0]
         self.block = block
-        self.Q = np.zeros((block, m))
+        self.Q = np.zeros((block, m), dtype=np.float32)
         self.T = np.zeros(block)
         self.k = 0
         self.vmin = np.full(R, np.inf)
@@ -181,12 +218,12 @@ class DeckEnvelope:
         k = self.k
         if k == 0:
             return
-        Y = self.A @ self.Q[:k].T  # (R, k)
+        Y = self.A @ self.Q[:k].T  # (R, k), float32 BLAS-3
         i_min = Y.argmin(axis=1)
         i_max = Y.argmax(axis=1)
         rows = np.arange(Y.shape[0])
-        y_min = Y[rows, i_min]
-        y_max = Y[rows, i_max]
+        y_min = Y[rows, i_min].astype(np.float64)
+        y_max = Y[rows, i_max].astype(np.float64)
         lo = y_min < self.vmin
         hi = y_max > self.vmax
         self.vmin = np.where(lo, y_min, self.vmin)

@@ -35,6 +35,7 @@ from cosim.recorders import DeckEnvelope, OutputSampler, ResponseRecorder
 from cosim.interaction import DeckContact
 from cosim.traffic import make_source, road_path
 from cosim.traffic.base import TrafficFrame, TrafficSource
+from cosim.traffic.interpolate import step_kinematics
 from cosim.vehicles.models import VehicleModel, vehicle_model
 
 log = logging.getLogger(__name__)
@@ -185,7 +186,7 @@ def _selected_vehicles(scenario: Scenario, source: TrafficSource) -> np.ndarray:
     """Vehicles whose contact forces are stored: every listed vehicle, else the first of each class."""
     if scenario.traffic.source == "listed":
         return np.arange(len(scenario.traffic.vehicles), dtype=np.int64)
-    frame = source.current  # type: ignore[attr-defined]
+    frame = source.frame_at(source.time)
     out = []
     for c in np.unique(frame.cls):
         out.append(int(frame.ids[frame.cls == c].min()))
@@ -228,6 +229,25 @@ def prepare(scenario: Scenario):
     for m in {v.model for v in scenario.traffic.vehicles}:
         vehicle_model(m if m not in VERIFICATION_MODELS else m)
     return modal, path, road, np.asarray(nodes), np.asarray(elements)
+
+
+def _write_deck_outputs(writer, scenario: Scenario, envelope: DeckEnvelope, emtl, summary: dict) -> None:
+    """Envelopes of every node and element, the EMTL envelope and the fatigue results."""
+    envelope.write(writer)
+    emtl_min = np.where(np.isfinite(emtl.emtl_min), emtl.emtl_min, 0.0)
+    emtl_min = np.minimum(emtl_min, 0.0)
+    writer.array("envelopes/emtl_min", emtl_min, "N", attrs={"description": "most negative (downward) EMTL"})
+    writer.array("envelopes/emtl_min_time", emtl.emtl_min_time, "s")
+    fat = emtl.fatigue(t0=scenario.run.duration)
+    main_fat = fat[scenario.fatigue.counting]
+    writer.array("fatigue/damage_per_hour", main_fat.damage_per_hour, "1/h",
+                 attrs={"description": "hourly fatigue damage factor gamma_0 (Eq. 18), per deck node"})
+    writer.array("fatigue/life_years", main_fat.life_years, "years")
+    for name, res in fat.items():
+        writer.array(f"fatigue/damage_per_hour_{name}", res.damage_per_hour, "1/h")
+    writer.set_attrs("fatigue", **main_fat.attrs())
+    summary["max_damage_per_hour"] = float(np.max(main_fat.damage_per_hour))
+    summary["extreme_emtl"] = float(emtl_min.min())
 
 
 def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bool = False, progress: bool = True,
@@ -301,22 +321,28 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         nw = max([1] + [t.table.n_wheels for t in integ.types])
         points = np.asarray(scenario.output.points, float).reshape(-1, 2)
         rec = ResponseRecorder(writer, modal, nodes, points, sel, nw, elements)
-        envelope = DeckEnvelope(modal)
-        envelope.add(0.0, integ.q)
-        from cosim.loads import EMTLAccumulator
+        deck = scenario.output.deck
+        envelope = emtl = emtl_series = None
+        emtl_prev = emtl_now = np.zeros(len(nodes))
+        if deck:
+            envelope = DeckEnvelope(modal)
+            envelope.add(0.0, integ.q)
+            from cosim.loads import EMTLAccumulator
 
-        emtl = EMTLAccumulator(modal.mesh, selected=modal.mesh.node_index(nodes), fatigue=scenario.fatigue, dt=dt)
-        emtl_series = writer.series("emtl/nodes", (len(nodes),), "N",
-                                    attrs={"description": "equivalent moving traffic load at /nodes/ids, "
-                                                          "negative downward"})
-        emtl_prev = np.zeros(len(nodes))
+            emtl = EMTLAccumulator(modal.mesh, selected=modal.mesh.node_index(nodes), fatigue=scenario.fatigue,
+                                   dt=dt)
+            emtl_series = writer.series("emtl/nodes", (len(nodes),), "N",
+                                        attrs={"description": "equivalent moving traffic load at /nodes/ids, "
+                                                              "negative downward"})
         sampler = OutputSampler(every=1.0 / (scenario.output.rate * dt))
         zero_forces = np.full((len(sel), nw), np.nan)
         for j, alpha in sampler.due(0):
             rec.sample(0.0, integ.q, zero_forces, 1.0)
-            emtl_series.append(np.zeros((1, len(nodes))))
+            if deck:
+                emtl_series.append(np.zeros((1, len(nodes))))
         rec.remember(integ.q, zero_forces)
         timers = np.zeros(4)  # traffic, contact, solve, recorders
+        fast_kin = None  # positions of the vehicle slots inside the current traffic step (cosim.traffic.interpolate)
         e_ref = max(integ.bridge_energy(), 1e-12)
         bar = tqdm(total=n_steps, desc="cosim", unit="step", disable=not progress, leave=False, mininterval=0.5)
         for k in range(1, n_steps + 1):
@@ -325,22 +351,31 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             if t > source.time + 1e-9 * max(1.0, t):
                 source.step()
                 traffic_rec.record(source.current if hasattr(source, "current") else source.frame_at(source.time))
-            frame = source.frame_at(t)
-            c1 = time.perf_counter()
-            fleet.sync(frame)
-            kin = fleet.kinematics(frame)
+                fast_kin = None
+            if fast_kin is None:  # a frame: vehicles enter and leave (every step for sources without a fast path)
+                frame = source.frame_at(t)
+                c1 = time.perf_counter()
+                fleet.sync(frame)
+                kin = fleet.kinematics(frame)
+                fast_kin = step_kinematics(source, fleet._rows)
+            else:  # inside a traffic step: the same vehicles, positions only
+                kin = fast_kin(t)
+                c1 = time.perf_counter()
             c2 = time.perf_counter()
-            result = integ.step(*kin)
+            result = integ.step(kin[0], kin[1], kin[2])
             c3 = time.perf_counter()
-            envelope.add(k * dt, integ.q)
-            emtl.add_step(result, t=k * dt)
+            if deck:
+                envelope.add(k * dt, integ.q)
+                emtl.add_step(result, t=k * dt)
             due = sampler.due(k)
             if due or k % 1000 == 0:
                 forces = rec.forces_of(integ)
-                emtl_now = emtl.selected_loads
+                if deck:
+                    emtl_now = emtl.selected_loads
                 for j, alpha in due:
                     rec.sample(j / scenario.output.rate, integ.q, forces, alpha)
-                    emtl_series.append(((1.0 - alpha) * emtl_prev + alpha * emtl_now)[None])
+                    if deck:
+                        emtl_series.append(((1.0 - alpha) * emtl_prev + alpha * emtl_now)[None])
                 rec.remember(integ.q, forces)
                 if k % 1000 == 0:
                     integ.check_finite(k, k * dt)
@@ -351,13 +386,18 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
                         raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {k}, t = {k * dt:.4f} s")
             elif sampler.next_j * sampler.every < k + 1 + 1e-9:
                 rec.remember(integ.q, rec.forces_of(integ))
-            emtl_prev = emtl.selected_loads
+            if deck:
+                emtl_prev = emtl.selected_loads
             c4 = time.perf_counter()
-            timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
+            timers[0] += c1 - c0
+            timers[1] += c2 - c1
+            timers[2] += c3 - c2
+            timers[3] += c4 - c3
             if k % 500 == 0:
                 bar.update(500)
         bar.close()
         integ.check_finite(n_steps, n_steps * dt)
+        rec.flush()
         traffic_rec.finish(scenario.run.duration)
         wall = time.perf_counter() - t_wall
         us = timers / max(1, n_steps) * 1e6
@@ -367,25 +407,18 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             "us_per_step_recorders": us[3], "vehicles_entered": fleet.entered, "vehicles_left": fleet.left,
         }
         writer.set_attrs("/", **summary)
-        envelope.write(writer)
-        emtl_min = np.where(np.isfinite(emtl.emtl_min), emtl.emtl_min, 0.0)
-        emtl_min = np.minimum(emtl_min, 0.0)
-        writer.array("envelopes/emtl_min", emtl_min, "N", attrs={"description": "most negative (downward) EMTL"})
-        writer.array("envelopes/emtl_min_time", emtl.emtl_min_time, "s")
-        fat = emtl.fatigue(t0=scenario.run.duration)
-        main_fat = fat[scenario.fatigue.counting]
-        writer.array("fatigue/damage_per_hour", main_fat.damage_per_hour, "1/h",
-                     attrs={"description": "hourly fatigue damage factor gamma_0 (Eq. 18), per deck node"})
-        writer.array("fatigue/life_years", main_fat.life_years, "years")
-        for name, res in fat.items():
-            writer.array(f"fatigue/damage_per_hour_{name}", res.damage_per_hour, "1/h")
-        writer.set_attrs("fatigue", **main_fat.attrs())
-        summary["max_damage_per_hour"] = float(np.max(main_fat.damage_per_hour))
-        summary["extreme_emtl"] = float(emtl_min.min())
+        summary["max_damage_per_hour"] = float("nan")
+        summary["extreme_emtl"] = float("nan")
+        if deck:
+            _write_deck_outputs(writer, scenario, envelope, emtl, summary)
         writer.set_attrs("/", **summary)
     except BaseException as exc:
-        writer.fail(exc)
-        source.close()
+        try:  # keep what was computed
+            if "rec" in locals():
+                rec.flush()
+        finally:
+            writer.fail(exc)
+            source.close()
         raise
     source.close()
     path_out = writer.finish()
@@ -413,9 +446,11 @@ def _print_summary(scenario: Scenario, path: Path, nodes: np.ndarray, rec: Respo
     log.info("per step: traffic %.1f us, contact %.1f us, solve %.1f us, recorders %.1f us",
              summary["us_per_step_traffic"], summary["us_per_step_contact"], summary["us_per_step_solve"],
              summary["us_per_step_recorders"])
-    log.info("extreme EMTL %.4g N, largest hourly damage factor %.4g", summary["extreme_emtl"],
-             summary["max_damage_per_hour"])
-    if math.isfinite(summary["realtime_factor"]):
-        print(f"{scenario.run.name}: {scenario.run.duration:g} s simulated, wall {wall:.1f} s, "
-              f"real-time factor {summary['realtime_factor']:.2f}; extreme EMTL {summary['extreme_emtl'] / 1e3:.1f} kN, "
-              f"largest hourly damage factor {summary['max_damage_per_hour']:.3g}")
+    deck = ""
+    if math.isfinite(summary["extreme_emtl"]):
+        log.info("extreme EMTL %.4g N, largest hourly damage factor %.4g", summary["extreme_emtl"],
+                 summary["max_damage_per_hour"])
+        deck = (f"; extreme EMTL {summary['extreme_emtl'] / 1e3:.1f} kN, "
+                f"largest hourly damage factor {summary['max_damage_per_hour']:.3g}")
+    print(f"{scenario.run.name}: {scenario.run.duration:g} s simulated, wall {wall:.1f} s, "
+          f"real-time factor {summary['realtime_factor']:.2f}{deck}")

@@ -12,9 +12,24 @@ across the seam is unwrapped before interpolating.
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 import numpy as np
 
 from cosim.traffic.base import RoadPath, TrafficFrame
+
+
+def _limited_slopes(d: np.ndarray, v0: np.ndarray, v1: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """End slopes ``ds/dtau`` [m] of the monotone cubic over a step of displacement ``d`` [m] and length ``h`` [s]."""
+    m0 = np.maximum(v0, 0.0) * h
+    m1 = np.maximum(v1, 0.0) * h
+    # Fritsch-Carlson: alpha^2 + beta^2 <= 9 keeps the cubic monotone on the step.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = np.where(d > 0, m0 / d, 0.0)
+        beta = np.where(d > 0, m1 / d, 0.0)
+        r2 = alpha * alpha + beta * beta
+        scale = np.where(r2 > 9.0, 3.0 / np.sqrt(r2), 1.0)
+    return np.where(d > 0, m0 * scale, 0.0), np.where(d > 0, m1 * scale, 0.0)
 
 
 def hermite_positions(s0: np.ndarray, s1: np.ndarray, v0: np.ndarray, v1: np.ndarray, h: float,
@@ -37,17 +52,7 @@ def hermite_positions(s0: np.ndarray, s1: np.ndarray, v0: np.ndarray, v1: np.nda
     s, v, a
         Position [m], speed [m/s], acceleration [m/s^2].
     """
-    d = s1 - s0
-    m0 = np.maximum(v0, 0.0) * h
-    m1 = np.maximum(v1, 0.0) * h
-    # Fritsch-Carlson: alpha^2 + beta^2 <= 9 keeps the cubic monotone on the step.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        alpha = np.where(d > 0, m0 / d, 0.0)
-        beta = np.where(d > 0, m1 / d, 0.0)
-        r2 = alpha * alpha + beta * beta
-        scale = np.where(r2 > 9.0, 3.0 / np.sqrt(r2), 1.0)
-    m0 = np.where(d > 0, m0 * scale, 0.0)
-    m1 = np.where(d > 0, m1 * scale, 0.0)
+    m0, m1 = _limited_slopes(s1 - s0, v0, v1, h)
     t, t2, t3 = tau, tau * tau, tau * tau * tau
     h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
     s = h00 * s0 + h10 * m0 + h01 * s1 + h11 * m1
@@ -113,17 +118,19 @@ class StepInterpolant:
         if path.periodic:
             s1 = s0 + np.mod(s1 - s0 + 0.5 * path.length, path.length) - 0.5 * path.length
         h = self.h if self.h > 0 else 1.0
-        # cubic coefficients from the monotone Hermite form (tau = 0 and tau = 1 give s0, s1)
-        sa, va, aa = hermite_positions(s0, s1, f0.speed[i0], f1.speed[i1], h, 0.0)
-        sb, vb, ab = hermite_positions(s0, s1, f0.speed[i0], f1.speed[i1], h, 1.0)
+        # the monotone Hermite cubic of hermite_positions in powers of tau:
         # s(tau) = c0 + c1 tau + c2 tau^2 + c3 tau^3, with s'(tau) = v h, s''(tau) = a h^2
-        self.c0 = sa
-        self.c1 = va * h
-        self.c2 = 0.5 * aa * h * h
-        self.c3 = (ab * h * h - aa * h * h) / 6.0
+        d = s1 - s0
+        m0, m1 = _limited_slopes(d, f0.speed[i0], f1.speed[i1], h)
+        self.c0 = s0
+        self.c1 = m0
+        self.c2 = 3.0 * d - 2.0 * m0 - m1
+        self.c3 = m0 + m1 - 2.0 * d
         self.y0, self.y1 = f0.y[i0], f1.y[i1]
         self.lane0, self.lane1 = f0.lane[i0], f1.lane[i1]
         self.ids, self.cls = f1.ids[i1], f1.cls[i1]
+        # the same coefficients packed for kinematics(): c0..c3, y0, y1 (one array: one kernel argument)
+        self._C = np.ascontiguousarray(np.stack([self.c0, self.c1, self.c2, self.c3, self.y0, self.y1]), np.float64)
 
     def at(self, t: float) -> TrafficFrame:
         """The interpolated frame at time ``t`` [s] inside the step."""
@@ -139,3 +146,103 @@ class StepInterpolant:
         y = self.y0 + tau * (self.y1 - self.y0)
         lane = self.lane0 if tau < 0.5 else self.lane1
         return TrafficFrame(t, self.ids, self.cls, s, y, lane, v, a, self.f1.classes)
+
+    def tau(self, t: float) -> float:
+        """Fraction of the step elapsed at time ``t`` [s], clipped to [0, 1]."""
+        return min(max((t - self.f0.time) / self.h, 0.0), 1.0)
+
+    def kinematics(self, t: float, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Position, lateral position and speed of some vehicles at ``t``, without building a frame.
+
+        Equals ``(f.s[rows], f.y[rows], f.speed[rows])`` of ``f = self.at(t)`` (the same
+        arithmetic), at the cost of one compiled call (numba) or a few numpy operations.
+
+        Parameters
+        ----------
+        t
+            Time inside the step [s].
+        rows
+            (k,) int64 indices into the vehicles of :meth:`at` (its order).
+        out
+            Optional (3, k) float64 array to fill (reused between calls).
+
+        Returns
+        -------
+        (3, k) array: s [m], y [m], speed [m/s].
+        """
+        rows = np.asarray(rows, np.int64)
+        if out is None:
+            out = np.empty((3, len(rows)))
+        if self.h <= 0:
+            out[0], out[1], out[2] = self.f1.s[rows], self.f1.y[rows], self.f1.speed[rows]
+            return out
+        tau = self.tau(t)
+        path = self.path
+        if _HAVE_NUMBA:
+            _kin(self._C, rows, tau, self.h, bool(path.periodic), float(path.s_min), float(path.length), out)
+            return out
+        C = self._C[:, rows]
+        s = C[0] + tau * (C[1] + tau * (C[2] + tau * C[3]))
+        out[0] = path.wrap(s) if path.periodic else s
+        out[1] = C[4] + tau * (C[5] - C[4])
+        out[2] = (C[1] + tau * (2.0 * C[2] + 3.0 * tau * C[3])) / self.h
+        return out
+
+    def kinematics_fn(self, rows: np.ndarray) -> Callable[[float], np.ndarray]:
+        """``t -> self.kinematics(t, rows)`` with everything but ``tau`` bound once (the loop's fast path).
+
+        The returned array is reused by every call.
+        """
+        rows = np.ascontiguousarray(rows, np.int64)
+        out = np.empty((3, len(rows)))
+        if self.h <= 0 or not _HAVE_NUMBA:
+            return lambda t: self.kinematics(t, rows, out)
+        C, h, t0 = self._C, self.h, self.f0.time
+        periodic, s_min, plen = bool(self.path.periodic), float(self.path.s_min), float(self.path.length)
+
+        def kin(t: float) -> np.ndarray:
+            _kin(C, rows, min(max((t - t0) / h, 0.0), 1.0), h, periodic, s_min, plen, out)
+            return out
+
+        return kin
+
+
+try:
+    from cosim.kernels import HAVE_NUMBA as _HAVE_NUMBA
+    from cosim.kernels import interp_kinematics as _kin
+except ImportError:  # pragma: no cover
+    _HAVE_NUMBA = False
+
+
+def step_kinematics(source: Any, rows: np.ndarray) -> Callable[[float], np.ndarray] | None:
+    """``t -> (3, k)`` positions, lateral positions and speeds of ``rows`` over the current traffic step.
+
+    The fast path of the lockstep loop: inside one traffic step the vehicles of a SUMO or CA
+    source do not change, so after one :meth:`frame_at` (fleet sync) the structural steps need
+    only these three arrays.  Uses the source's ``kinematics_fn(rows)`` or ``kinematics(t, rows)``
+    when it has one, else the :class:`StepInterpolant` of the current step of a source built on
+    it (SUMO's ``_interp``).
+
+    Parameters
+    ----------
+    source
+        The traffic source, right after a ``frame_at`` in its current step.
+    rows
+        (k,) rows of that frame, one per vehicle slot.
+
+    Returns
+    -------
+    The function (valid until the source steps; its output array is reused), or ``None`` when the
+    source offers no fast path (then call ``frame_at`` at every step).
+    """
+    rows = np.ascontiguousarray(rows, np.int64)
+    own_fn = getattr(source, "kinematics_fn", None)
+    if callable(own_fn):
+        return own_fn(rows)
+    own = getattr(source, "kinematics", None)
+    if callable(own):
+        return lambda t: own(t, rows)
+    interp = getattr(source, "_interp", None)
+    if isinstance(interp, StepInterpolant) and interp.f1 is getattr(source, "current", None):
+        return interp.kinematics_fn(rows)
+    return None

@@ -1,0 +1,141 @@
+"""Cost of the coupled simulation (issue 6): the prototype under busy three-lane traffic.
+
+Runs ``scenarios/prototype.toml`` (30 modes, 1824-node deck, 33 veh/km/lane on the
+223.7 m ring, dt = 0.002 s) for ``--seconds`` of coupled simulation, once with SUMO
+traffic and once with the cellular automaton, through :func:`cosim.simulation.run_simulation`
+(recorders included), and prints for each run:
+
+* wall time, real-time factor (simulated seconds per wall second);
+* microseconds per structural step split into traffic / contact / solve / recorders
+  (the ``us_per_step_*`` attributes ``run_simulation`` writes in the results file root;
+  contact geometry, roughness and shape functions run inside the solve call on the numba backend);
+* the integrator backend, peak memory (``ru_maxrss``) and the resident memory at one third of
+  the run and at its end (sampled by a background thread), to show that memory does not grow
+  with the duration.
+
+Usage: python benchmarks/bench_cosim.py [--seconds 300] [--backend numba|numpy] [--only sumo|ca]
+
+Results go to a temporary folder.  ``COSIM_CACHE_DIR`` is left as it is (unset: the modal
+solve cached under ``~/.cache/cosim/modes`` is reused).  The last line is
+``realtime_factor=<simulated seconds per wall second>`` of the SUMO run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _rss_mb() -> float:
+    """Resident set size of this process [MiB]."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+class MemorySampler(threading.Thread):
+    """Samples the resident memory every ``every`` seconds into ``samples`` ((wall time, MiB) pairs)."""
+
+    def __init__(self, every: float = 0.25) -> None:
+        super().__init__(daemon=True)
+        self.every = every
+        self.samples: list[tuple[float, float]] = []
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.is_set():
+            self.samples.append((time.perf_counter(), _rss_mb()))
+            self._stop_event.wait(self.every)
+
+    def stop(self) -> None:
+        self._stop_event.set()
+        self.join()
+
+    def at(self, t: float) -> float:
+        """Memory at the sample nearest wall time ``t``."""
+        return min(self.samples, key=lambda s: abs(s[0] - t))[1]
+
+
+def bench(source: str, seconds: float, out_dir: Path, deck: bool = True) -> dict[str, float]:
+    import h5py
+
+    from cosim.config import loads_scenario
+    from cosim.simulation import run_simulation
+
+    path = ROOT / "scenarios" / "prototype.toml"
+    text = path.read_text()
+    text = text.replace("duration = 60.0", f"duration = {seconds}")
+    if source == "ca":
+        text = text.replace('source = "sumo"', 'source = "ca"').replace("step = 0.1 ", "step = 1.0 ")
+    sc = loads_scenario(text, path, [f"output.deck={'true' if deck else 'false'}"])
+    assert sc.run.duration == seconds and sc.traffic.source == source, "prototype.toml changed: update the benchmark"
+    out = out_dir / f"bench-{source}-{'deck' if deck else 'selected'}.h5"
+    mem = MemorySampler()
+    mem.start()
+    t0 = time.perf_counter()
+    run_simulation(sc, out, overwrite=True, progress=False, figures=False, report=False)
+    t1 = time.perf_counter()
+    mem.stop()
+    with h5py.File(out, "r") as f:
+        a = dict(f.attrs)
+    n_steps = int(round(seconds / sc.run.dt))
+    us = {k: float(a[f"us_per_step_{k}"]) for k in ("traffic", "contact", "solve", "recorders")}
+    wall = t1 - t0
+    loop_us = sum(us.values())
+    label = "all outputs (deck envelopes, EMTL, fatigue)" if deck else "selected histories only (output.deck = false)"
+    print(f"{source}, {label}: {seconds:g} s simulated ({n_steps} steps of {sc.run.dt:g} s, warm-up {sc.run.warmup:g} s), "
+          f"wall {wall:.1f} s, real-time factor {float(a['realtime_factor']):.2f}")
+    print(f"  per step [us]: traffic {us['traffic']:.1f}, contact {us['contact']:.1f}, solve {us['solve']:.1f}, "
+          f"recorders {us['recorders']:.1f}; loop total {loop_us:.1f} "
+          f"(= real-time factor {sc.run.dt / (loop_us * 1e-6):.1f} for the loop alone)")
+    print(f"  vehicles entered {int(a.get('vehicles_entered', 0))}, left {int(a.get('vehicles_left', 0))}; "
+          f"results file {out.stat().st_size / 2**20:.1f} MiB")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    third = mem.at(t0 + (t1 - t0) / 3.0)
+    end = mem.samples[-1][1]
+    print(f"  memory [MiB]: at 1/3 of the run {third:.0f}, at the end {end:.0f} ({end - third:+.0f}), "
+          f"peak of the process {peak:.0f}")
+    return {"realtime_factor": float(a["realtime_factor"]), "wall": wall, **us}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=300.0, help="coupled simulated seconds per run")
+    ap.add_argument("--backend", choices=("numba", "numpy"), default=None,
+                    help="integrator backend (default: numba when installed)")
+    ap.add_argument("--only", choices=("sumo", "ca"), default=None, help="run one traffic source only")
+    ap.add_argument("--deck", choices=("on", "off", "both"), default="both",
+                    help="deck-wide outputs (envelopes, EMTL, fatigue): on, off or both (default)")
+    args = ap.parse_args()
+    if args.backend:
+        os.environ["COSIM_BACKEND"] = args.backend
+    from cosim.integrator import default_backend
+
+    print(f"integrator backend: {default_backend()}")
+    with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
+        res = {}
+        decks = {"on": (True,), "off": (False,), "both": (False, True)}[args.deck]
+        for deck in decks:
+            for source in ("sumo", "ca"):
+                if args.only in (None, source):
+                    try:
+                        res[(source, deck)] = bench(source, args.seconds, Path(tmp), deck)
+                    except Exception as exc:  # report and go on with the other source
+                        print(f"{source}: FAILED: {type(exc).__name__}: {exc}")
+    if ("sumo", False) in res:
+        print(f"realtime_factor_selected_outputs={res[('sumo', False)]['realtime_factor']:.3f}")
+    if ("sumo", True) in res:
+        print(f"realtime_factor={res[('sumo', True)]['realtime_factor']:.3f}")
+    elif ("sumo", False) in res:
+        print(f"realtime_factor={res[('sumo', False)]['realtime_factor']:.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,458 @@
+"""The compiled step (cosim.kernels, backend "numba") against independent evaluations and the numpy reference.
+
+* shape rows against ModalModel.shape_at (cosim.bridge.deck) and a central difference of it;
+* roughness against the profile's own Eq. 4 sum (RoadProfile.direct_sum);
+* the LU solve against LAPACK (numpy) on matrices that need pivoting;
+* whole steps against the numpy backend (the reference implementation, itself verified against
+  Fryba, solve_ivp and energy conservation in test_integrator.py) on random fleets: vehicles on and
+  off the deck, partly beside it, lateral contacts, moving forces only, random states, the ring
+  seam, vehicles entering and leaving; the iterative modal solve against the direct one;
+* the verification problems of test_integrator.py run by both backends in lockstep;
+* the traffic fast path (StepInterpolant.kinematics) against the interpolated frames.
+
+Tolerance: 1e-10 relative (max-norm) everywhere; the observed agreement is ~1e-13.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from cosim import kernels
+from cosim.bridge import modal as modal_mod
+from cosim.bridge import prototype
+from cosim.config import ListedVehicle, PrototypeConfig, loads_scenario
+from cosim.integrator import CoupledIntegrator
+from cosim.interaction import DeckContact
+from cosim.road import RoadProfile
+from cosim.simulation import Fleet
+from cosim.traffic.base import RoadPath, TrafficFrame
+from cosim.traffic.interpolate import StepInterpolant, step_kinematics
+from cosim.traffic.listed import ListedTraffic
+from cosim.units import G
+from cosim.vehicles.models import vehicle_model
+
+pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
+
+SMALL = PrototypeConfig(spans=(12.0, 15.0), elements_per_span=(6, 8), n_girders=3, strips_between_girders=2)
+TOL = 1e-10
+CLASSES = ("car", "light_truck", "heavy_truck")
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    """Max-norm relative difference of ``a`` from ``b``."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape, (a.shape, b.shape)
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def small():
+    return modal_mod.modal_model_from_structure(prototype.build(SMALL), n_modes=8)
+
+
+@pytest.fixture(scope="module")
+def beam():
+    sc = loads_scenario("[bridge]\nmodel = \"beam\"\nspans = [25.0]\nEI = 4.865e10\nmass_per_length = 18358.0\n"
+                        "n_modes = 12\ndamping_ratio = 0.0\n", "beam.toml")
+    return modal_mod.modal_model_from_config(sc.bridge, sc.base_dir)
+
+
+def ring(modal, approach: float = 15.0, lanes: int = 2) -> RoadPath:
+    length = float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0])
+    return RoadPath(approach=approach, bridge=length, exit=approach, lanes=lanes, lane_width=3.0, periodic=True)
+
+
+def pair(modal, path, road, dt=0.002):
+    """The same integrator on both backends."""
+    return [CoupledIntegrator(modal.omega, modal.damping, dt, DeckContact(modal, path, road), backend=b)
+            for b in ("numpy", "numba")]
+
+
+def compare(ref: CoupledIntegrator, fast: CoupledIntegrator, r_ref, r_fast, slots=None) -> None:
+    """Both backends agree to TOL.  Displacements and forces are compared relative to their own size;
+    velocities and accelerations, which Newmark forms from differences of displacements
+    (qd = 2/h dq - qd, qdd = 4/h^2 dq - 4/h qd - qdd), relative to the scale that round-off in the
+    displacements reaches them with (2/h |q| and 4/h^2 |q|), since that is their conditioning."""
+    h = ref.dt
+    for x, xd, xdd in (("q", "qd", "qdd"), ("u", "v", "a")):
+        X, Xd, Xdd = (np.abs(getattr(ref, n)).max(initial=0.0) for n in (x, xd, xdd))
+        for name, scale in ((x, X), (xd, max(Xd, 2.0 / h * X)), (xdd, max(Xdd, 4.0 / h * Xd, 4.0 / h**2 * X))):
+            a, b = getattr(fast, name), getattr(ref, name)
+            assert a.shape == b.shape
+            assert np.abs(a - b).max(initial=0.0) <= TOL * max(scale, 1e-300), name
+    np.testing.assert_array_equal(r_fast.deck_vehicle, r_ref.deck_vehicle)
+    for name in ("deck_s", "deck_y", "deck_force"):
+        assert rel(getattr(r_fast, name), getattr(r_ref, name)) <= TOL, name
+    if ref.count:
+        slots = np.arange(ref.count) if slots is None else slots
+        fr, ff = ref.contact_forces(slots), fast.contact_forces(slots)
+        np.testing.assert_array_equal(np.isnan(ff), np.isnan(fr))
+        ok = ~np.isnan(fr)
+        assert rel(ff[ok], fr[ok]) <= TOL
+
+
+# -- pieces ------------------------------------------------------------------------------------
+
+
+def test_shape_rows_match_the_modal_model(small) -> None:
+    """Kernel rows = ModalModel.shape_at (vertical w, lateral v) and speed x a central difference of w."""
+    path = ring(small)
+    contact = DeckContact(small, path, None)
+    Xd, Xdi = contact.kernel_data()
+    rng = np.random.default_rng(3)
+    n = 400
+    s = rng.uniform(0.0, contact.length, n)
+    s[:4] = [0.0, contact.length, contact.length / 2, 12.0]  # ends and the interior support
+    y = rng.uniform(contact.y_lo, contact.y_hi, n)
+    y[4:6] = [contact.y_lo, contact.y_hi]
+    speed = rng.uniform(0.0, 30.0, n)
+    vert = rng.random(n) < 0.5
+    phi, phiv = kernels.deck_shapes(s, y, vert, speed, Xd, Xdi)
+    x, yy = s + contact.x0, y + contact.y_mid
+    sh = small.shape_at(x, yy)
+    assert sh.on_deck.all()
+    ref = np.where(vert[:, None], sh.w, sh.v)
+    assert rel(phi, ref) <= 1e-12
+    eps = 1e-5
+    inner = vert & (s > eps) & (s < contact.length - eps)
+    fd = (small.shape_at(x + eps, yy).w - small.shape_at(x - eps, yy).w) / (2 * eps)
+    assert rel(phiv[inner], (speed[:, None] * fd)[inner]) <= 1e-6  # O(eps^2) central difference
+    assert np.all(phiv[~vert] == 0.0)
+
+
+def test_roughness_matches_the_spectral_sum() -> None:
+    rng = np.random.default_rng(5)
+    road = RoadProfile.generate(2e-5, 223.7, rng, origin=-75.0, tracks="independent")
+    s = rng.uniform(-200.0, 400.0, 300)  # outside one period too (periodic profile)
+    for track in (0, 1):
+        r = np.array([kernels._roughness(si, track, road._r, road._d, road.origin, road.dx)[0] for si in s])
+        d = np.array([kernels._roughness(si, track, road._r, road._d, road.origin, road.dx)[1] for si in s])
+        r_ref, d_ref = road.evaluate(s, track)
+        assert rel(r, r_ref) <= 1e-12 and rel(d, d_ref) <= 1e-10
+        # and the independent sum of Eq. 4, within the a-priori cubic Hermite bound h^4 / 384 max|r^(4)|
+        bound = road.dx**4 / 384.0 * np.sum(road.amplitudes * (2 * np.pi * road.frequencies) ** 4)
+        assert np.max(np.abs(r - road.direct_sum(s, track))) <= bound
+
+
+def test_lu_solve_with_pivoting() -> None:
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 5, 30):
+        A = rng.normal(size=(n, n))
+        A[np.arange(n), np.arange(n)] = 0.0  # no pivot-free elimination possible
+        if n == 1:
+            A[0, 0] = 3.0
+        b = rng.normal(size=n)
+        x = kernels.lu_solve(A.copy(), b.copy())
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10, atol=1e-12)
+        assert np.max(np.abs(A @ x - b)) < 1e-12 * np.max(np.abs(A)) * np.max(np.abs(x)) * n
+
+
+# -- whole steps against the reference backend ----------------------------------------------------
+
+
+def _random_fleet(integs, path, rng, nv, models):
+    types = rng.integers(0, len(models), nv)
+    s = rng.uniform(path.s_min, path.s_max, nv)
+    y = rng.uniform(-5.0, 5.0, nv)  # some contacts beside the deck (lateral edge at ~ +-3.4 m)
+    for it in integs:
+        idx = [it.register(name, vehicle_model(spec)) for name, spec in models]
+        it.add(np.arange(nv), np.array([idx[t] for t in types]), s, y)
+        it.static_solve(s, y)
+    return s, y
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_states_one_step(small, seed: int) -> None:
+    """Random fleet, random modal and vehicle states (every term of the step excited), road on both tracks."""
+    rng = np.random.default_rng(seed)
+    path = ring(small)
+    road = RoadProfile.generate(1e-4, path.length, rng, origin=path.s_min, tracks="independent")
+    ref, fast = pair(small, path, road)
+    models = [(c, c) for c in CLASSES] + [("force", ListedVehicle(model="moving_force", weight=5e4))]
+    s, y = _random_fleet((ref, fast), path, rng, 12, models)
+    q = rng.normal(0, 1e-3, ref.m)
+    u = rng.normal(0, 1e-3, ref.u.shape) * (ref.u != 0)  # padded DOFs stay zero
+    for it in (ref, fast):
+        it.q, it.qd, it.qdd = q.copy(), 10 * q.copy(), 100 * q.copy()
+        it.u, it.v, it.a = u.copy(), 10 * u.copy(), 100 * u.copy()
+    speed = rng.uniform(0.0, 30.0, len(s))
+    r0, r1 = ref.step(s, y, speed), fast.step(s, y, speed)
+    assert len(r0.deck_s) > 0
+    compare(ref, fast, r0, r1)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_runs_across_the_deck_and_the_ring_seam(small, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    path = ring(small)
+    road = RoadProfile.generate(1e-4, path.length, rng, origin=path.s_min, tracks="identical")
+    ref, fast = pair(small, path, road)
+    s0, y = _random_fleet((ref, fast), path, rng, 9, [(c, c) for c in CLASSES])
+    speed = rng.uniform(15.0, 30.0, len(s0))
+    lane_change = rng.normal(0, 0.5, len(s0))
+    counts = []
+    for k in range(1, 301):
+        t = 0.002 * k
+        s = path.wrap(s0 + speed * t)
+        yk = y + lane_change * np.sin(t)
+        r0, r1 = ref.step(s, yk, speed), fast.step(s, yk, speed)
+        counts.append(len(r0.deck_s))
+        if k % 50 == 0:
+            compare(ref, fast, r0, r1)
+    compare(ref, fast, r0, r1)
+    assert max(counts) > min(counts)  # wheels came onto and left the deck
+    sweeps, direct, steps = fast.solver_stats[1:]
+    assert direct == 0 and steps == 300 and sweeps <= 6 * steps
+
+
+def test_moving_forces_only_and_empty_deck(small) -> None:
+    rng = np.random.default_rng(11)
+    path = ring(small)
+    ref, fast = pair(small, path, None)
+    models = [("f1", ListedVehicle(model="moving_force", weight=3e4)),
+              ("f2", ListedVehicle(model="moving_force", weight=9e4))]
+    s0, y = _random_fleet((ref, fast), path, rng, 5, models)
+    y[:] = 0.0
+    speed = np.full(5, 20.0)
+    for k in range(1, 201):
+        s = path.wrap(s0 + speed * 0.002 * k)
+        r0, r1 = ref.step(s, y, speed), fast.step(s, y, speed)
+    compare(ref, fast, r0, r1)
+    # everything off the deck
+    off = np.full(5, path.s_min + 1.0)
+    r0, r1 = ref.step(off, y, speed), fast.step(off, y, speed)
+    assert len(r1.deck_s) == 0
+    compare(ref, fast, r0, r1)
+
+
+def test_direct_solve_equals_iterative(small) -> None:
+    rng = np.random.default_rng(12)
+    path = ring(small)
+    road = RoadProfile.generate(1e-4, path.length, rng, origin=path.s_min)
+    _, it_iter = pair(small, path, road)
+    _, it_direct = pair(small, path, road)
+    it_direct.solver_stats[0] = 0  # sweep limit 0: always the LU solve
+    s0, y = _random_fleet((it_iter, it_direct), path, rng, 10, [(c, c) for c in CLASSES])
+    speed = rng.uniform(15.0, 30.0, len(s0))
+    for k in range(1, 101):
+        s = path.wrap(s0 + speed * 0.002 * k)
+        r0, r1 = it_direct.step(s, y, speed), it_iter.step(s, y, speed)
+    compare(it_direct, it_iter, r0, r1)
+    assert it_direct.solver_stats[2] == 100 and it_iter.solver_stats[2] == 0
+
+
+def test_vehicles_entering_and_leaving(small) -> None:
+    """Listed vehicles on an open road through Fleet: slots appear and disappear mid-run."""
+    length = float(small.mesh.grid_x[-1] - small.mesh.grid_x[0])
+    path = RoadPath(approach=10.0, bridge=length, exit=10.0, lanes=2, lane_width=3.0, periodic=False)
+    rng = np.random.default_rng(13)
+    road = RoadProfile.from_config(loads_scenario("[road]\nroughness = \"poor\"\n", "r.toml").road, path, rng)
+    vehicles = (ListedVehicle(model="heavy_truck", speed=25.0, lane=0, position=-10.0),
+                ListedVehicle(model="car", speed=30.0, lane=1, enter=0.3, position=-5.0),
+                ListedVehicle(model="sprung_mass", weight=5e4, stiffness=1.6e6, damping=1e3, speed=20.0, lane=1,
+                              enter=0.6, position=-8.0),
+                ListedVehicle(model="moving_force", weight=4e4, speed=28.0, lane=0, enter=0.9, position=-10.0))
+    src = ListedTraffic(path, vehicles, 0.01)
+    integs = pair(small, path, road)
+    fleets = [Fleet(it, lambda vid, c: (f"v{vid}", lambda vid=vid: vehicle_model(vehicles[vid]))) for it in integs]
+    frame = src.frame_at(0.0)
+    for f, it in zip(fleets, integs):
+        f.sync(frame)
+        it.static_solve(*f.kinematics(frame)[:2])
+    seen = set()
+    for k in range(1, 1251):
+        frame = src.frame_at(0.002 * k)
+        res = []
+        for f, it in zip(fleets, integs):
+            f.sync(frame)
+            res.append(it.step(*f.kinematics(frame)))
+        seen.add(integs[0].count)
+        if k % 125 == 0:
+            compare(integs[0], integs[1], res[0], res[1])
+    assert fleets[0].entered == fleets[1].entered == 4 and fleets[0].left == fleets[1].left >= 1
+    assert len(seen) >= 3
+
+
+# -- the verification problems, both backends in lockstep -------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["moving_force", "sprung_mass"])
+def test_verification_problems_lockstep(beam, kind: str) -> None:
+    """The undamped 12-mode beam of test_integrator.py, both backends in lockstep over the whole run.
+
+    Histories are compared normwise (largest difference / largest value over the run): on this
+    undamped problem round-off differences are carried along without decay, and one-ulp noise
+    added to the reference's own state each step moves it by the same ~1e-11.
+    """
+    L = 25.0
+    spec = (ListedVehicle(model="moving_force", weight=56407.5, speed=20.0) if kind == "moving_force"
+            else ListedVehicle(model="sprung_mass", weight=5750 * G, stiffness=1.595e6, damping=2000.0, speed=25.0))
+    path = RoadPath(approach=10.0, bridge=L, exit=10.0, lanes=1, lane_width=3.66, periodic=False)
+    src = ListedTraffic(path, (spec,), 0.01)
+    integs = pair(beam, path, None, dt=5e-4)
+    fleets = [Fleet(it, lambda vid, c: ("v", lambda: vehicle_model(spec))) for it in integs]
+    frame = src.frame_at(0.0)
+    for f, it in zip(fleets, integs):
+        f.sync(frame)
+        it.static_solve(*f.kinematics(frame)[:2])
+    hist = {name: ([], []) for name in ("q", "u", "force")}
+    for k in range(1, int((L + 20.0) / spec.speed / 5e-4) + 200):
+        frame = src.frame_at(5e-4 * k)
+        for side, (f, it) in enumerate(zip(fleets, integs)):
+            f.sync(frame)
+            res = it.step(*f.kinematics(frame))
+            hist["q"][side].append(it.q.copy())
+            if it.count:
+                hist["u"][side].append(it.u[0].copy())
+                hist["force"][side].append(np.nan_to_num(it.contact_forces(np.array([0]))[0]))
+    for name, (ref, fast) in hist.items():
+        ref, fast = np.array(ref), np.array(fast)
+        assert rel(fast, ref) <= TOL, name
+    assert fleets[0].left == fleets[1].left == 1
+
+
+# -- traffic fast path -------------------------------------------------------------------------------
+
+
+def _frames(rng, path, n=15):
+    ids = np.arange(n)
+    s0 = rng.uniform(path.s_min, path.s_max, n)
+    v0 = rng.uniform(0.0, 30.0, n)
+    v1 = np.maximum(v0 + rng.normal(0.0, 3.0, n), 0.0)
+    v0[0] = v1[0] = 0.0  # a stopped vehicle
+    s1 = path.wrap(s0 + 0.05 * (v0 + v1))
+    z = np.zeros(n)
+    f0 = TrafficFrame(10.0, ids, z, s0, rng.normal(0, 3, n), z, v0, z)
+    f1 = TrafficFrame(10.1, ids, z, s1, rng.normal(0, 3, n), z, v1, z)
+    return f0, f1
+
+
+def test_kinematics_equal_the_interpolated_frames() -> None:
+    rng = np.random.default_rng(17)
+    for periodic in (True, False):
+        path = RoadPath(periodic=periodic)
+        f0, f1 = _frames(rng, path)
+        interp = StepInterpolant(f0, f1, path)
+        rows = rng.permutation(len(f1))[:10].astype(np.int64)
+        fn = interp.kinematics_fn(rows)
+        for t in np.linspace(10.0, 10.1, 11):
+            f = interp.at(t)
+            want = np.stack([f.s[rows], f.y[rows], f.speed[rows]])
+            np.testing.assert_array_equal(interp.kinematics(t, rows), want)
+            np.testing.assert_array_equal(fn(t), want)
+
+
+def test_step_kinematics_of_a_source() -> None:
+    rng = np.random.default_rng(19)
+    path = RoadPath()
+    f0, f1 = _frames(rng, path)
+
+    class Source:  # what SumoTraffic holds: the interpolant of its current step
+        current = f1
+        _interp = StepInterpolant(f0, f1, path)
+
+    rows = np.arange(len(f1))[::-1].copy()
+    fn = step_kinematics(Source(), rows)
+    f = Source._interp.at(10.05)
+    np.testing.assert_array_equal(fn(10.05), np.stack([f.s[rows], f.y[rows], f.speed[rows]]))
+
+    class Own:
+        def kinematics(self, t, rows):
+            return np.full((3, len(rows)), t)
+
+    assert step_kinematics(Own(), rows)(2.0)[0, 0] == 2.0
+    assert step_kinematics(object(), rows) is None  # e.g. listed traffic: frames every step
+
+
+# -- backend selection ---------------------------------------------------------------------------------
+
+
+def test_backend_selection(small, caplog) -> None:
+    path = ring(small)
+    with pytest.raises(ValueError, match="backend"):
+        CoupledIntegrator(small.omega, small.damping, 0.002, DeckContact(small, path, None), backend="fortran")
+    assert CoupledIntegrator(small.omega, small.damping, 0.002, DeckContact(small, path, None)).backend == "numba"
+
+    class Smooth:  # a road object with evaluate() only: the kernel cannot use it
+        def evaluate(self, s, track=0):
+            return np.zeros_like(s), np.zeros_like(s)
+
+    with caplog.at_level(logging.WARNING, logger="cosim.integrator"):
+        it = CoupledIntegrator(small.omega, small.damping, 0.002, DeckContact(small, path, Smooth()), backend="numba")
+    assert it.backend == "numpy" and "using numpy" in caplog.text
+
+
+def test_step_interpolant_is_the_monotone_hermite_cubic() -> None:
+    """The power-form coefficients of StepInterpolant equal hermite_positions (Hermite form) at every tau,
+    with slopes limited (a nearly stopped vehicle) and stopped vehicles, across the ring seam."""
+    from cosim.traffic.interpolate import hermite_positions
+
+    rng = np.random.default_rng(23)
+    path = RoadPath()
+    n = 40
+    s0 = rng.uniform(path.s_min, path.s_max, n)
+    v0 = rng.uniform(0.0, 30.0, n)
+    v1 = np.maximum(v0 + rng.normal(0.0, 5.0, n), 0.0)
+    v0[:2] = v1[:2] = 0.0
+    d = 0.05 * (v0 + v1)
+    d[2:6] *= 0.01  # Fritsch-Carlson limiting active
+    z = np.zeros(n)
+    f0 = TrafficFrame(1.0, np.arange(n), z, s0, z, z, v0, z)
+    f1 = TrafficFrame(1.1, np.arange(n), z, path.wrap(s0 + d), z, z, v1, z)
+    interp = StepInterpolant(f0, f1, path)
+    for tau in np.linspace(0.0, 1.0, 9):
+        f = interp.at(1.0 + 0.1 * tau)
+        s, v, a = hermite_positions(s0, s0 + d, v0, v1, 0.1, tau)
+        np.testing.assert_allclose(f.s, path.wrap(s), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(f.speed, v, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(f.accel, a, rtol=0, atol=1e-9)
+
+
+def test_ca_kinematics_equal_the_ca_frames() -> None:
+    """kernels.ca_kinematics (for a CATraffic.kinematics method) reproduces CATraffic.frame_at."""
+    from cosim.traffic.ca import CATraffic
+
+    sc = loads_scenario('[traffic]\nsource = "ca"\nstep = 1.0\ndensity = 33.0\n[run]\nwarmup = 0.0\n', "ca.toml")
+    ca = CATraffic.from_scenario(sc, 5)
+    ca.reset()
+    rng = np.random.default_rng(29)
+    changed = 0
+    for _ in range(30):
+        ca.step()
+        rows = rng.permutation(ca.n_vehicles).astype(np.int64)
+        changed += int(np.isfinite(ca._lc_t0).sum())
+        for t in ca.time - 1.0 + np.array([0.0, 0.002, 0.37, 0.5, 1.0]):
+            f = ca.frame_at(t)
+            h = ca.traffic_step
+            tau = min(max((t - (ca.time - h)) / h, 0.0), 1.0)
+            out = np.empty((3, len(rows)))
+            kernels.ca_kinematics(ca._c, ca._lc_t0, ca._lc_y0, ca._lc_vy0, ca._lc_y1, rows, float(t), tau, h,
+                                  ca.lane_change_duration, float(ca.path.s_min), float(ca.path.length), out)
+            np.testing.assert_allclose(out, np.stack([f.s[rows], f.y[rows], f.speed[rows]]), rtol=0, atol=1e-12)
+    assert changed > 0  # lane changes were exercised
+
+
+def test_grid_distribute_equals_the_grid_distributor(small) -> None:
+    """kernels.grid_distribute (for the EMTL recorder) gives GridDistributor's node loads to the bit."""
+    from cosim.loads import GridDistributor
+
+    mesh = small.mesh
+    gx, gy = np.asarray(mesh.grid_x, float), np.asarray(mesh.grid_y, float)
+    dist = GridDistributor(mesh)
+    rng = np.random.default_rng(31)
+    x = rng.uniform(gx[0] - 1.0, gx[-1] + 1.0, 200)  # some off the deck
+    y = rng.uniform(gy[0] - 1.0, gy[-1] + 1.0, 200)
+    x[:4] = [gx[0], gx[-1], gx[3], gx[-1]]  # on grid lines and corners
+    y[:4] = [gy[0], gy[-1], gy[1], gy[0]]
+    P = rng.uniform(1e3, 6e4, 200)
+    out = np.empty(len(gx) * len(gy))
+    for sign in (1.0, -1.0):
+        kernels.grid_distribute(x, y, P, gx, gy, sign, out)
+        np.testing.assert_array_equal(out, sign * dist.numpy(x, y, P))  # the numpy reference
+    on = (x >= gx[0]) & (x <= gx[-1]) & (y >= gy[0]) & (y <= gy[-1])
+    assert out.sum() == pytest.approx(-P[on].sum(), rel=1e-12)  # loads are conserved
