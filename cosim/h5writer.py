@@ -69,7 +69,7 @@ class Series:
 
     def append(self, rows: np.ndarray) -> None:
         """Append rows (shape ``(k, *row_shape)`` or a single row)."""
-        rows = np.asarray(rows, dtype=self._dtype)
+        rows = np.array(rows, dtype=self._dtype)  # a copy: callers may reuse their buffers
         if rows.ndim == self._ndim - 1 or (self._dtype.names and rows.ndim == 0):
             rows = rows[None]
         if len(rows) == 0:

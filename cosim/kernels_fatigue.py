@@ -1,22 +1,25 @@
 """Compiled (numba) kernels of the streamed fatigue counting: one call per structural step.
 
-:func:`rainflow_step` and :func:`passage_step` do, node by node in one loop, what
-:meth:`cosim.loads.StreamingRainflow.update` and :meth:`cosim.loads.PassageCounter.update` do with
-numpy (the reference implementation): the same hysteresis gate and first-reversal band rule, the
-same ASTM E1049-85 stack rule and the same Miner-sum, count and histogram accumulation.  The numpy
-path buffers turning points / closed passages and counts them in batches, in time order per node;
-the kernels count them at once, which is the same sequence of operations per node, so the Miner
-sums, counts and histograms agree to the bit (tested to <= 1e-12 relative in
-``tests/test_kernels_fatigue.py``).  The read-out (residue as half cycles) stays the numpy one on
-the same state arrays.
+:func:`counters_step` does, node by node in one loop, what :meth:`cosim.loads.StreamingRainflow.update`,
+:meth:`cosim.loads.PassageCounter.update` and the envelope of :meth:`cosim.loads.EMTLAccumulator.add`
+do with numpy (the reference implementation): the same hysteresis gate and first-reversal band rule,
+the same ASTM E1049-85 stack rule and the same Miner-sum, count and histogram accumulation.  The
+numpy path buffers turning points / closed passages and counts them in batches, in time order per
+node; the kernel counts them at once, which is the same sequence of operations per node, so the
+Miner sums, counts and histograms agree (tested: counts and histograms exactly, Miner sums to
+<= 1e-12 relative, in ``tests/test_kernels_fatigue.py``).  The read-out (residue as half cycles)
+stays the numpy one on the same state arrays.  A node whose load is exactly 0 at this and the
+previous sample is skipped (a 0 after a 0 changes no state), which on a deck is most nodes.
 
 :func:`emtl_step` fuses a whole :meth:`cosim.loads.EMTLAccumulator.add`: the bilinear distribution
-(:func:`cosim.kernels.grid_distribute`, sign -1), the envelope and both counters, so a step costs one
-dispatch.
+(:func:`cosim.kernels.grid_distribute`, sign -1), then :func:`counters_step`, so a step costs one
+dispatch.  The state travels packed (float rows ``F``, bool rows ``B``, int64 ``info``; constants
+below) to keep the argument count, and so the dispatch cost, low.
 
-The stack (n, depth) of the rainflow counter is not grown here: a step pushes at most two points per
-node, so the caller keeps ``stack.shape[1] >= max depth + 2`` (the running maximum depth is written
-to ``info[0]``).  Without numba :data:`HAVE_NUMBA` is False and :mod:`cosim.loads` uses numpy.
+The stack (n, depth) of the rainflow counter is not grown here: a sample pushes at most two points
+per node, so the kernels return a negative count when a node comes within two entries of the
+capacity and the caller grows the stack before the next sample (``StreamingRainflow._ensure_capacity``).
+Without numba :data:`HAVE_NUMBA` is False and :mod:`cosim.loads` uses numpy.
 """
 
 from __future__ import annotations
@@ -25,13 +28,25 @@ import numpy as np
 
 from cosim.kernels import HAVE_NUMBA, grid_distribute, njit
 
-__all__ = ["HAVE_NUMBA", "rainflow_step", "passage_step", "envelope_step", "emtl_step",
-           "INFO_MAX_DEPTH", "INFO_N_FRESH", "INFO_REVERSALS", "INFO_SIZE"]
+__all__ = ["HAVE_NUMBA", "counters_step", "emtl_step", "INFO_SIZE", "N_F"]
 
-INFO_MAX_DEPTH, INFO_N_FRESH, INFO_REVERSALS = 0, 1, 2
-"""Slots of the int64 ``info`` vector: running maximum stack depth, nodes without a reversal yet,
-turning points confirmed by the last rainflow step."""
-INFO_SIZE = 4
+INFO_MAX_DEPTH, INFO_N_FRESH, INFO_STARTED = 0, 1, 2
+"""Slots of the int64 ``info`` vector of a rainflow state: running maximum stack depth, nodes
+without a reversal yet, 1 once the first sample is in."""
+INFO_DO_RF, INFO_DO_PC, INFO_HAS_HR, INFO_HAS_HP, INFO_DO_ENV = 3, 4, 5, 6, 7
+"""Flags in ``info``: run the rainflow / passage counter, keep their histograms, update the envelope."""
+INFO_SIZE = 8
+F_EMIN, F_EMIN_T, F_S, F_CS, F_LO, F_ZR, F_CR, F_PEAK, F_ZP, F_CP = range(10)
+"""Rows of the float state (10, n) of :func:`emtl_step`: envelope minimum [N] and its time [s];
+rainflow direction, s * running extreme [N], band minimum [N], Miner sum, cycle count; passage peak
+[N], Miner sum, cycle count."""
+N_F = 10
+B_FRESH, B_INSIDE, B_IDLE = 0, 1, 2
+"""Rows of the bool state (3, n): no rainflow reversal yet; passage open; the last sample was exactly
+0 (a second 0 changes nothing: the node is skipped)."""
+N_B = 3
+PAR_GATE, PAR_THRESHOLD, PAR_M, PAR_PREF = 0, 1, 2, 3
+"""Float parameters of :func:`emtl_step`: gate [N], passage threshold [N], 1 / C1, P_ref [N]."""
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -72,127 +87,123 @@ def _push(stack, depth, i, val, Z, count, hist, has_hist, bins, m, P_ref):
 
 
 @njit(cache=True, nogil=True)
-def rainflow_step(x, first, gate, s, cs, lo, fresh, stack, depth, Z, count, hist, has_hist, bins, m, P_ref,
-                  info):
-    """One sample (n,) [N] of every node into the streaming rainflow state (in place).
+def counters_step(loads, t, F, B, stack, depth, hr, hp, bins, par, info):
+    """One sample (n,) [N] of every node into the envelope and counter states (in place).
+
+    Per node, in one loop: the envelope (rows F_EMIN, F_EMIN_T of ``F``, when ``info[INFO_DO_ENV]``),
+    the streaming rainflow counter (``info[INFO_DO_RF]``; rows F_S .. F_CR, B_FRESH of ``B``,
+    ``stack`` (n, K), ``depth`` (n,), histogram ``hr``) and the passage counter
+    (``info[INFO_DO_PC]``; rows F_PEAK .. F_CP, B_INSIDE, histogram ``hp``), exactly as
+    :meth:`cosim.loads.StreamingRainflow.update` and :meth:`cosim.loads.PassageCounter.update`.
 
     Parameters
     ----------
-    x
-        (n,) loads [N].
-    first
-        True for the first sample (initialises the state as ``StreamingRainflow.update`` does).
-    gate
-        Hysteresis gate [N].
-    s, cs, lo, fresh, stack, depth
-        State of :class:`cosim.loads.StreamingRainflow` (direction, s * running extreme, band minimum,
-        no-reversal-yet flag, turning-point stack (n, K), its depth).
-    Z, count, hist, has_hist, bins
-        Accumulators (``_Sums``); ``hist`` is only touched when ``has_hist``.
-    m, P_ref
-        Miner exponent 1 / C1 and normalising load [N].
+    loads
+        (n,) node loads [N].
+    t
+        Time of the sample [s] (envelope).
+    F, B
+        (N_F, n) float and (N_B, n) bool state (module constants F_*, B_*).  A node whose sample and
+        previous sample are both exactly 0 is skipped: processing a 0 after a 0 leaves every state
+        unchanged (envelope <= 0; rainflow: no move; passage: not loaded).
+    stack, depth
+        Rainflow turning-point stack (n, K) and its depth (n,) (int64).
+    hr, hp, bins
+        Range / peak histograms (n, len(bins) + 1) (touched only when INFO_HAS_HR / INFO_HAS_HP)
+        and their bin edges [N].
+    par
+        Gate [N], passage threshold [N], 1 / C1, P_ref [N].
     info
-        int64 (INFO_SIZE,): running max depth, fresh-node count, reversals of this step (written).
+        int64 (INFO_SIZE,): running max stack depth, fresh nodes, started flag, flags (updated).
 
     Returns
     -------
-    Number of turning points confirmed by this sample.
+    r >= 0: turning points confirmed by this sample (n for the first one); r < 0: -(r + 1) of
+    them, and the stack must grow before the next sample (a node is within two entries of its
+    capacity: a sample pushes at most two points per node).
     """
-    n = x.shape[0]
-    if first:
+    emin, emin_t = F[F_EMIN], F[F_EMIN_T]
+    s, cs, lo, Zr, cr = F[F_S], F[F_CS], F[F_LO], F[F_ZR], F[F_CR]
+    peak, Zp, cp = F[F_PEAK], F[F_ZP], F[F_CP]
+    fresh, inside = B[B_FRESH], B[B_INSIDE]
+    gate, threshold, m, P_ref = par[PAR_GATE], par[PAR_THRESHOLD], par[PAR_M], par[PAR_PREF]
+    has_hr, has_hp = info[INFO_HAS_HR] != 0, info[INFO_HAS_HP] != 0
+    n = loads.shape[0]
+    do_env = info[INFO_DO_ENV] != 0
+    do_rf = info[INFO_DO_RF] != 0
+    do_pc = info[INFO_DO_PC] != 0
+    rev = 0
+    if do_rf and info[INFO_STARTED] == 0:  # first sample: every node starts rising at its load
         for i in range(n):
-            stack[i, 0] = x[i]
+            stack[i, 0] = loads[i]
             depth[i] = 1
-            cs[i] = x[i]
-            lo[i] = x[i]
+            cs[i] = loads[i]
+            lo[i] = loads[i]
             fresh[i] = True
         info[INFO_MAX_DEPTH] = max(info[INFO_MAX_DEPTH], 1)
         info[INFO_N_FRESH] = n
-        info[INFO_REVERSALS] = n
-        return n
-    rev = 0
+        info[INFO_STARTED] = 1
+        rev = n
+        do_rf = False
     dmax = info[INFO_MAX_DEPTH]
     nfresh = info[INFO_N_FRESH]
+    idle = B[B_IDLE]
     for i in range(n):
-        xi = x[i]
-        si = s[i]
-        y = si * xi
-        c = cs[i]
-        back = y - c
-        if y > c or y != y:  # np.maximum (NaN propagates)
-            c = y
-        if back < -gate:
-            if fresh[i]:  # first reversal (from rising): the band minimum before the peak comes first
-                lw = lo[i]
-                if lw < stack[i, 0] and c - lw > gate:
-                    d = _push(stack, depth, i, lw, Z, count, hist, has_hist, bins, m, P_ref)
-                    dmax = max(dmax, d)
-                fresh[i] = False
-                nfresh -= 1
-            d = _push(stack, depth, i, si * c, Z, count, hist, has_hist, bins, m, P_ref)
-            dmax = max(dmax, d)
-            rev += 1
-            s[i] = -si
-            c = -y  # the new excursion starts at this sample
-        cs[i] = c
-        if fresh[i]:
-            lw = lo[i]
-            if xi < lw or xi != xi:  # np.minimum
+        xi = loads[i]
+        zero = xi == 0.0
+        if zero and idle[i]:  # state after a 0 is a fixed point of a 0: nothing to do (most nodes)
+            continue
+        idle[i] = zero
+        if do_env and xi < emin[i]:
+            emin[i] = xi
+            emin_t[i] = t
+        if do_rf:
+            si = s[i]
+            y = si * xi
+            c = cs[i]
+            if y > c:  # np.maximum(cs, y): the excursion goes on
+                cs[i] = y
+            elif y - c < -gate:  # moved back from the running extreme by more than the gate
+                if fresh[i]:  # first reversal (from rising): the band minimum before the peak comes first
+                    lw = lo[i]
+                    if lw < stack[i, 0] and c - lw > gate:
+                        dmax = max(dmax, _push(stack, depth, i, lw, Zr, cr, hr, has_hr, bins, m, P_ref))
+                    fresh[i] = False
+                    nfresh -= 1
+                dmax = max(dmax, _push(stack, depth, i, si * c, Zr, cr, hr, has_hr, bins, m, P_ref))
+                rev += 1
+                s[i] = -si
+                cs[i] = -y  # the new excursion starts at this sample
+            elif y != y:  # NaN propagates as in np.maximum
+                cs[i] = y
+            if fresh[i] and (xi < lo[i] or xi != xi):  # np.minimum
                 lo[i] = xi
+        if do_pc:
+            a = abs(xi)
+            p = peak[i]
+            if a > p or a != a:  # np.maximum
+                p = a
+                peak[i] = a
+            loaded = a > threshold
+            if inside[i] != loaded:
+                if not loaded:  # the run ends: one cycle of its peak
+                    _add(Zp, cp, hp, has_hp, bins, i, p, 1.0, m, P_ref)
+                    peak[i] = 0.0
+                inside[i] = loaded
     info[INFO_MAX_DEPTH] = dmax
     info[INFO_N_FRESH] = nfresh
-    info[INFO_REVERSALS] = rev
+    if info[INFO_DO_RF] != 0 and dmax + 2 > stack.shape[1]:
+        return -(rev + 1)
     return rev
 
 
 @njit(cache=True, nogil=True)
-def passage_step(x, threshold, inside, peak, Z, count, hist, has_hist, bins, m, P_ref):
-    """One sample (n,) [N] of every node into the passage counter state (in place).
-
-    A node whose run of ``|x| > threshold`` ends counts one cycle of its peak |x| (as
-    :meth:`cosim.loads.PassageCounter.update`).  Returns the number of passages closed.
-    """
-    closed = 0
-    for i in range(x.shape[0]):
-        a = abs(x[i])
-        p = peak[i]
-        if a > p or a != a:
-            p = a
-        loaded = a > threshold
-        if inside[i] and not loaded:
-            _add(Z, count, hist, has_hist, bins, i, p, 1.0, m, P_ref)
-            p = 0.0
-            closed += 1
-        peak[i] = p
-        inside[i] = loaded
-    return closed
-
-
-@njit(cache=True, nogil=True)
-def envelope_step(loads, t, emin, emin_t):
-    """Running minimum ``emin`` (n,) [N] of ``loads`` and its time ``emin_t`` [s] (in place)."""
-    for i in range(loads.shape[0]):
-        if loads[i] < emin[i]:
-            emin[i] = loads[i]
-            emin_t[i] = t
-
-
-@njit(cache=True, nogil=True)
-def emtl_step(x, y, P, t, gx, gy, loads, emin, emin_t,
-              do_rf, first, gate, s, cs, lo, fresh, stack, depth, Zr, cr, hr, has_hr, br, info,
-              do_pc, threshold, inside, peak, Zp, cp, hp, has_hp, bp, m, P_ref):
-    """A whole :meth:`cosim.loads.EMTLAccumulator.add` step (distribution, envelope, counters).
+def emtl_step(x, y, P, t, gx, gy, loads, F, B, stack, depth, hr, hp, bins, par, info):
+    """A whole :meth:`cosim.loads.EMTLAccumulator.add` step in one call.
 
     ``loads`` (n,) [N] receives the EMTL (negative downward) of wheel loads P (p,) [N, + down] at
-    (x, y) (p,) [m]; the rest as :func:`envelope_step`, :func:`rainflow_step` (when ``do_rf``) and
-    :func:`passage_step` (when ``do_pc``).  Returns the turning points confirmed by this step.
+    (x, y) (p,) [m] (:func:`cosim.kernels.grid_distribute`, bit-identical to
+    :class:`cosim.loads.GridDistributor`); the rest and the return value as :func:`counters_step`.
     """
     grid_distribute(x, y, P, gx, gy, -1.0, loads)
-    envelope_step(loads, t, emin, emin_t)
-    rev = 0
-    if do_rf:
-        rev = rainflow_step(loads, first, gate, s, cs, lo, fresh, stack, depth, Zr, cr, hr, has_hr, br, m, P_ref,
-                            info)
-    if do_pc:
-        passage_step(loads, threshold, inside, peak, Zp, cp, hp, has_hp, bp, m, P_ref)
-    return rev
+    return counters_step(loads, t, F, B, stack, depth, hr, hp, bins, par, info)

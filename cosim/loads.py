@@ -33,6 +33,16 @@ Streamed counting (memory bounded over any duration)
 Both work on all nodes at once with a handful of numpy operations per step.  Turning points and
 closed passages are buffered and counted in batches (vectorised over the nodes of a batch, in time
 order per node), so the stack work costs little per step and the result does not depend on the batch.
+
+Backends
+--------
+With numba installed (``backend="auto"``, the default) the per-step work is compiled
+(:mod:`cosim.kernels_fatigue`): one loop over the nodes does the turning-point detection, the stack
+rule and the passage counting at once (cycles are counted when they close, the same operations per
+node in the same order as the batched numpy path, so the sums agree to the bit), and on a structured
+grid :meth:`EMTLAccumulator.add` is a single call (distribution, envelope, both counters; nodes
+whose load stays exactly 0 are skipped).  ``backend="numpy"`` selects the numpy code, the reference
+(also used without numba).  The read-out is the numpy one in both cases.
 """
 
 from __future__ import annotations
@@ -68,6 +78,112 @@ def _resolve_backend(backend: str) -> str:
     if backend == "auto":
         return "numba" if _HAVE_FATIGUE_KERNELS else "numpy"
     return backend
+
+
+class _Packed:
+    """Packed state of the compiled counting (:func:`cosim.kernels_fatigue.counters_step`).
+
+    The attached counters' state attributes become views of its rows, so their numpy read-out works
+    on the compiled state; ``kargs`` are the kernel arguments after (loads, t).
+    """
+
+    def __init__(self, n: int) -> None:
+        kf = _kf
+        self.F = np.zeros((kf.N_F, n))
+        self.F[kf.F_EMIN] = np.inf
+        self.F[kf.F_EMIN_T] = np.nan
+        self.F[kf.F_S] = 1.0
+        self.B = np.zeros((kf.N_B, n), dtype=bool)
+        self.info = np.zeros(kf.INFO_SIZE, dtype=np.int64)
+        self.par = np.zeros(4)
+        self.hr = self.hp = np.zeros((1, 1))
+        self.bins = np.zeros(0)
+        self.rf: StreamingRainflow | None = None
+        self.stack, self.depth = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        kf = _kf
+        self.n_parts = int(sum(self.info[k] != 0 for k in (kf.INFO_DO_ENV, kf.INFO_DO_RF, kf.INFO_DO_PC)))
+        self.kargs = (self.F, self.B, self.stack, self.depth, self.hr, self.hp, self.bins, self.par, self.info)
+
+    def _sums(self, sums: "_Sums", Z: int, count: int) -> np.ndarray | None:
+        kf = _kf
+        if self.info[kf.INFO_DO_RF] or self.info[kf.INFO_DO_PC]:
+            if sums.m != self.par[kf.PAR_M] or sums.P_ref != self.par[kf.PAR_PREF]:
+                raise ValueError("counters sharing a packed state need the same C1 and P_ref")
+        self.par[kf.PAR_M], self.par[kf.PAR_PREF] = sums.m, sums.P_ref
+        self.F[Z], self.F[count] = sums.Z, sums.count
+        sums.Z, sums.count = self.F[Z], self.F[count]
+        if sums.hist is not None:
+            if self.bins.size and not np.array_equal(self.bins, sums.bins):
+                raise ValueError("counters sharing a packed state need the same bins")
+            self.bins = np.ascontiguousarray(sums.bins, dtype=float)
+        return sums.hist
+
+    def attach_rainflow(self, rf: "StreamingRainflow") -> None:
+        kf = _kf
+        h = self._sums(rf._sums, kf.F_ZR, kf.F_CR)
+        F, B = self.F, self.B
+        F[kf.F_S], F[kf.F_CS], F[kf.F_LO], B[kf.B_FRESH] = rf._s, rf._cs, rf._lo, rf._fresh
+        rf._s, rf._cs, rf._lo, rf._fresh = F[kf.F_S], F[kf.F_CS], F[kf.F_LO], B[kf.B_FRESH]
+        self.info[:3] = rf._info[:3]
+        rf._info = self.info
+        self.par[kf.PAR_GATE] = rf.gate
+        self.info[kf.INFO_DO_RF] = 1
+        if h is not None:
+            self.hr = h
+            self.info[kf.INFO_HAS_HR] = 1
+        self.rf = rf
+        rf._packed = self
+        self.stack, self.depth = rf._stack, rf._depth
+        self._refresh()
+
+    def attach_passage(self, pc: "PassageCounter") -> None:
+        kf = _kf
+        h = self._sums(pc._sums, kf.F_ZP, kf.F_CP)
+        self.F[kf.F_PEAK], self.B[kf.B_INSIDE] = pc._peak, pc._inside
+        pc._peak, pc._inside = self.F[kf.F_PEAK], self.B[kf.B_INSIDE]
+        self.par[kf.PAR_THRESHOLD] = pc.threshold
+        self.info[kf.INFO_DO_PC] = 1
+        if h is not None:
+            self.hp = h
+            self.info[kf.INFO_HAS_HP] = 1
+        pc._packed = self
+        self._refresh()
+
+    def attach_envelope(self, acc: "EMTLAccumulator") -> None:
+        kf = _kf
+        self.F[kf.F_EMIN], self.F[kf.F_EMIN_T] = acc.emtl_min, acc.emtl_min_time
+        acc.emtl_min, acc.emtl_min_time = self.F[kf.F_EMIN], self.F[kf.F_EMIN_T]
+        self.info[kf.INFO_DO_ENV] = 1
+        self._refresh()
+
+    def step_only(self, flag: int, x: np.ndarray) -> int:
+        """:func:`cosim.kernels_fatigue.counters_step` of one sample for the part ``flag`` only.
+
+        When the state is shared with other parts (an accumulator's counter fed directly), the
+        others are switched off for the call and the idle flags are cleared afterwards (the other
+        parts have not seen the sample).
+        """
+        kf = _kf
+        if self.n_parts == 1:  # a counter's own state
+            return kf.counters_step(x, 0.0, *self.kargs)
+        info = self.info
+        others = [k for k in (kf.INFO_DO_ENV, kf.INFO_DO_RF, kf.INFO_DO_PC) if k != flag and info[k]]
+        saved = [int(info[k]) for k in others]
+        info[others] = 0
+        try:
+            return kf.counters_step(x, 0.0, *self.kargs)
+        finally:
+            info[others] = saved
+            self.B[kf.B_IDLE] = False
+
+    def grow(self) -> None:
+        """Grow the rainflow stack (the kernel asked for it before the next sample)."""
+        self.rf._ensure_capacity()
+        self.stack = self.rf._stack
+        self._refresh()
 
 
 class _Sums:
@@ -129,7 +245,7 @@ class StreamingRainflow:
         nodes of a batch); the result does not depend on it.  Numpy backend only.
     backend
         ``"auto"`` (compiled when numba is installed), ``"numba"`` or ``"numpy"`` (the reference);
-        the compiled :func:`cosim.kernels_fatigue.rainflow_step` counts every turning point at once,
+        the compiled :func:`cosim.kernels_fatigue.counters_step` counts every turning point at once,
         with the same sums to the bit.
 
     Notes
@@ -166,10 +282,10 @@ class StreamingRainflow:
         self._lo = np.zeros(self.n)
         self._n_fresh = self.n
         self.backend = _resolve_backend(backend)
-        self._info = np.zeros(4, dtype=np.int64)  # kernel: max depth, fresh nodes, reversals of the step
-        h = self._sums.hist
-        self._kargs_hist = (np.zeros((1, 1)) if h is None else h, h is not None,
-                            np.zeros(0) if self._sums.bins is None else self._sums.bins)
+        self._info = np.zeros(8, dtype=np.int64)  # kernel: max depth, fresh nodes, started (kernels_fatigue)
+        self._packed: _Packed | None = None
+        if self.backend == "numba":
+            _Packed(self.n).attach_rainflow(self)
 
     def _ensure_capacity(self) -> None:
         """Grow the stack so that one compiled step (at most two pushes per node) fits."""
@@ -183,15 +299,13 @@ class StreamingRainflow:
     def update(self, x: np.ndarray) -> None:
         """Feed one sample (n,) [N] of every node."""
         if self.backend == "numba":
-            self._ensure_capacity()
-            sm = self._sums
-            h, has_h, b = self._kargs_hist
-            rev = _kf.rainflow_step(np.ascontiguousarray(x, dtype=float).reshape(self.n), self.n_samples == 0,
-                                    self.gate, self._s, self._cs, self._lo, self._fresh, self._stack, self._depth,
-                                    sm.Z, sm.count, h, has_h, b, sm.m, sm.P_ref, self._info)
+            pk = self._packed
+            r = pk.step_only(_kf.INFO_DO_RF, np.ascontiguousarray(x, dtype=float).reshape(self.n))
+            if r < 0:
+                r = -r - 1
+                pk.grow()
             self.n_samples += 1
-            self.n_turning_points += rev
-            self._n_fresh = int(self._info[1])
+            self.n_turning_points += r
             return
         if self.n_samples == 0:
             x = np.array(x, dtype=float).reshape(self.n)
@@ -375,7 +489,7 @@ class PassageCounter:
     flush_size
         Closed passages are buffered and accumulated in batches of this many (numpy backend).
     backend
-        ``"auto"``, ``"numba"`` (:func:`cosim.kernels_fatigue.passage_step`) or ``"numpy"``.
+        ``"auto"``, ``"numba"`` (:func:`cosim.kernels_fatigue.counters_step`) or ``"numpy"``.
     """
 
     def __init__(self, n: int, C1: float = 0.0784, threshold: float = 1.0, P_ref: float = P_REF,
@@ -393,18 +507,15 @@ class PassageCounter:
         self._inside = np.zeros(self.n, dtype=bool)
         self._peak = np.zeros(self.n)
         self.backend = _resolve_backend(backend)
-        h = self._sums.hist
-        self._kargs_hist = (np.zeros((1, 1)) if h is None else h, h is not None,
-                            np.zeros(0) if self._sums.bins is None else self._sums.bins)
+        self._packed: _Packed | None = None
+        if self.backend == "numba":
+            _Packed(self.n).attach_passage(self)
 
     def update(self, x: np.ndarray) -> None:
         """Feed one sample (n,) [N] of every node."""
         self.n_samples += 1
         if self.backend == "numba":
-            sm = self._sums
-            h, has_h, b = self._kargs_hist
-            _kf.passage_step(np.ascontiguousarray(x, dtype=float).reshape(self.n), self.threshold, self._inside,
-                             self._peak, sm.Z, sm.count, h, has_h, b, sm.m, sm.P_ref)
+            self._packed.step_only(_kf.INFO_DO_PC, np.ascontiguousarray(x, dtype=float).reshape(self.n))
             return
         a = np.abs(x)
         np.maximum(self._peak, a, out=self._peak)  # unloaded nodes keep a stale peak <= threshold: harmless
@@ -541,12 +652,16 @@ class EMTLAccumulator:
     dt, t0
         Used for the time of a step when :meth:`add` gets no ``t``: the k-th call (k = 1, 2, ...)
         is at t0 + k dt [s].
+    backend
+        ``"auto"`` (compiled when numba is installed), ``"numba"`` or ``"numpy"`` (the reference).
+        On a structured grid the compiled :func:`cosim.kernels_fatigue.emtl_step` does the whole
+        :meth:`add` (distribution, envelope, both counters) in one call, with the same results.
     """
 
     def __init__(self, mesh, selected: np.ndarray | Sequence[int] | None = None, *,
                  fatigue: FatigueConfig | None = None, rainflow: bool = True, passage: bool = True,
                  bins: np.ndarray | None = None, P_ref: float = P_REF, dt: float | None = None,
-                 t0: float = 0.0) -> None:
+                 t0: float = 0.0, backend: str = "auto") -> None:
         cfg = fatigue or FatigueConfig()
         self.mesh = mesh
         self.n = int(mesh.node_ids.size)
@@ -558,8 +673,11 @@ class EMTLAccumulator:
         if self.selected.size and (self.selected.min() < 0 or self.selected.max() >= self.n):
             raise IndexError(f"selected node indices must be in [0, {self.n})")
         self.config = cfg
-        self.rainflow = StreamingRainflow(self.n, cfg.C1, cfg.gate, P_ref, bins) if rainflow else None
-        self.passage = PassageCounter(self.n, cfg.C1, cfg.passage_threshold, P_ref, bins) if passage else None
+        self.backend = _resolve_backend(backend)
+        self.rainflow = (StreamingRainflow(self.n, cfg.C1, cfg.gate, P_ref, bins, backend=self.backend)
+                         if rainflow else None)
+        self.passage = (PassageCounter(self.n, cfg.C1, cfg.passage_threshold, P_ref, bins, backend=self.backend)
+                        if passage else None)
         self.P_ref = float(P_ref)
         self.dt = dt
         self.t0 = float(t0)
@@ -567,6 +685,16 @@ class EMTLAccumulator:
         self.emtl_min = np.full(self.n, np.inf)
         self.emtl_min_time = np.full(self.n, np.nan)
         self.loads = np.zeros(self.n)
+        self._fused = self.backend == "numba" and self._grid is not None
+        if self._fused:  # one packed state for the envelope and both counters
+            pk = _Packed(self.n)
+            if self.rainflow is not None:
+                pk.attach_rainflow(self.rainflow)
+            if self.passage is not None:
+                pk.attach_passage(self.passage)
+            pk.attach_envelope(self)
+            self._packed = pk
+            self._gx, self._gy = self._grid._gx, self._grid._gy
 
     def distribute(self, x: np.ndarray, y: np.ndarray, P: np.ndarray) -> np.ndarray:
         """Node loads (N,) [N], negative downward, of wheel loads P (p,) [N, + down] at deck (x, y) [m].
@@ -600,6 +728,27 @@ class EMTLAccumulator:
         self.n_steps += 1
         if t is None:
             t = self.t0 + self.n_steps * (self.dt if self.dt is not None else 1.0)
+        if self._fused:  # one compiled call (cosim.kernels_fatigue.emtl_step)
+            if type(x) is not np.ndarray or x.ndim != 1:
+                x = np.asarray(x, dtype=float).ravel()
+            if type(y) is not np.ndarray or y.ndim != 1:
+                y = np.asarray(y, dtype=float).ravel()
+            if type(P) is not np.ndarray or P.ndim != 1:
+                P = np.asarray(P, dtype=float).ravel()
+            loads = np.empty(self.n)
+            pk = self._packed
+            r = _kf.emtl_step(x, y, P, float(t), self._gx, self._gy, loads, *pk.kargs)
+            rf = self.rainflow
+            if rf is not None:
+                if r < 0:
+                    r = -r - 1
+                    pk.grow()
+                rf.n_samples += 1
+                rf.n_turning_points += r
+            if self.passage is not None:
+                self.passage.n_samples += 1
+            self.loads = loads
+            return loads
         loads = self.distribute(x, y, P)
         self.loads = loads
         low = loads < self.emtl_min

@@ -62,3 +62,15 @@ def test_failure_keeps_partial_file_marked_incomplete(tmp_path) -> None:
         assert not f.attrs["complete"]
         assert "solver blew up" in f.attrs["error"]
         np.testing.assert_array_equal(f["x"][...], np.arange(10.0))
+
+
+def test_append_copies_the_callers_buffer(tmp_path) -> None:
+    w = ResultsWriter(tmp_path / "r.h5", "")
+    s = w.series("x", (2,), "m", block=100)
+    buf = np.zeros((3, 2))
+    for k in range(4):
+        buf[:] = k
+        s.append(buf)  # the same buffer, refilled: every block must keep its own values
+    w.finish()
+    with h5py.File(tmp_path / "r.h5") as f:
+        np.testing.assert_array_equal(f["x"][:, 0], np.repeat(np.arange(4.0), 3))
