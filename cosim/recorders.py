@@ -15,6 +15,9 @@ import numpy as np
 from cosim.integrator import CoupledIntegrator
 
 
+_NONE: list = []
+
+
 @dataclass
 class OutputSampler:
     """Samples at the output rate by linear interpolation between structural steps."""
@@ -24,6 +27,8 @@ class OutputSampler:
 
     def due(self, k: int) -> list[tuple[int, float]]:
         """Output samples j with time in (k-1, k] steps, with the weight alpha of step k."""
+        if self.next_j * self.every > k + 1e-9:
+            return _NONE
         out = []
         while self.next_j * self.every <= k + 1e-9:
             kj = self.next_j * self.every

@@ -309,8 +309,11 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         source.reset()
         every = int(round(scenario.traffic.step / dt))
         n_warm = int(round(scenario.run.warmup / scenario.traffic.step))
-        for _ in tqdm(range(n_warm), desc="warm-up", unit="step", disable=not progress, leave=False):
-            source.step()
+        if hasattr(source, "warm_up"):
+            source.warm_up(n_warm)
+        else:
+            for _ in tqdm(range(n_warm), desc="warm-up", unit="step", disable=not progress, leave=False):
+                source.step()
         t0 = source.time
         frame = source.frame_at(t0)
         fleet.sync(frame)

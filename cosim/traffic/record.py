@@ -111,6 +111,7 @@ class TrafficRecorder:
         self.stats = TrafficStats(lanes=self.path.lanes, path_length=self.path.length,
                                   crossings=np.zeros(self.path.lanes, int))
         self._prev: TrafficFrame | None = None
+        self._last_seen_t = 0.0
 
     def record(self, frame: TrafficFrame) -> None:
         """Record one frame (at a traffic step)."""
@@ -132,10 +133,18 @@ class TrafficRecorder:
         self.time.append(np.array(t))
         self.on_bridge.append(counts[None])
         self.bridge_mass.append(np.array(np.nansum(self._mass[frame.cls[on]]) if on.any() else 0.0))
-        for vid in frame.ids.tolist():
-            if vid not in self.t_enter:
-                self.t_enter[vid] = t
-            self.t_exit[vid] = t
+        same = self._prev is not None and np.array_equal(frame.ids, self._prev.ids)
+        if same:  # the same vehicles as at the last record: only the time they were last seen moves on
+            self._last_seen_t = t
+        else:
+            if self._prev is not None:  # settle the last-seen time of the previous set
+                for vid in self._prev.ids.tolist():
+                    self.t_exit[vid] = self._last_seen_t
+            for vid in frame.ids.tolist():
+                if vid not in self.t_enter:
+                    self.t_enter[vid] = t
+                self.t_exit[vid] = t
+            self._last_seen_t = t
         st = self.stats
         st.steps += 1
         st.count_sum += n
@@ -148,7 +157,10 @@ class TrafficRecorder:
         self._prev = frame
 
     def _count_crossings(self, f0: TrafficFrame, f1: TrafficFrame) -> None:
-        _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
+        if np.array_equal(f0.ids, f1.ids):
+            i0 = i1 = slice(None)
+        else:
+            _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
         s0, s1 = f0.s[i0], f1.s[i1]
         if self.path.periodic:
             s1 = s0 + np.mod(s1 - s0 + 0.5 * self.path.length, self.path.length) - 0.5 * self.path.length
@@ -161,6 +173,9 @@ class TrafficRecorder:
 
     def finish(self, duration: float) -> dict[str, float]:
         """Write the vehicles table and the measured statistics; return the statistics."""
+        if self._prev is not None:
+            for vid in self._prev.ids.tolist():
+                self.t_exit[vid] = self._last_seen_t
         info = self.source.vehicle_info()
         ids = sorted(info)
         rows = np.empty(len(ids), dtype=[("id", "i8"), ("class", "S16"), ("source_id", "S32"), ("mass", "f8"),

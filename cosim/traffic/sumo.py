@@ -254,7 +254,14 @@ class SumoTraffic:
         self._k += 1
         self._advance()
 
-    def _advance(self) -> None:
+    def warm_up(self, n: int) -> None:
+        """Advance ``n`` traffic steps, reading the vehicle states only at the last two (warm-up: same
+        traffic as ``n`` calls of :meth:`step`, without building frames nobody looks at)."""
+        for i in range(n):
+            self._k += 1
+            self._advance(read=i >= n - 2)
+
+    def _advance(self, read: bool = True) -> None:
         import libsumo
 
         libsumo.simulationStep()
@@ -268,8 +275,9 @@ class SumoTraffic:
                 num = len(self._ids)
                 self._ids[vid] = num
                 self._info[num] = (libsumo.vehicle.getTypeID(vid), vid)
-        self._prev = self._cur
-        self._cur = self._read_frame(self.time)
+        if read:
+            self._prev = self._cur
+            self._cur = self._read_frame(self.time)
 
     def _read_frame(self, t: float) -> TrafficFrame:
         import libsumo
