@@ -38,7 +38,8 @@ def test_no_absolute_paths_of_this_machine() -> None:
     for path in list(ROOT.glob("**/*.py")) + list(ROOT.glob("**/*.toml")) + [ROOT / "README.md"]:
         if ".git" in path.parts or "build" in path.parts:
             continue
-        if path.name == "test_readme.py":
-            continue
         text = path.read_text(errors="ignore")
-        assert not re.search(r"/work/|/root/\.|/tmp/pytest", text), path
+        # machine paths: the work tree, root's home, pytest's temporary folders (pattern split so it
+        # does not match itself)
+        pattern = "/" + "work/|/root/\\.|/" + "tmp/pytest"
+        assert not re.search(pattern, text), path
