@@ -22,7 +22,6 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 from scipy import stats as sps
 from tqdm import tqdm

@@ -480,11 +480,8 @@ def _cross_checks(sc: Scenario) -> None:
     warm = sc.run.warmup / sc.traffic.step
     if abs(warm - round(warm)) > 1e-6 * max(1.0, warm):
         raise ConfigError(src, "run.warmup", sc.run.warmup, f"must be a multiple of traffic.step = {sc.traffic.step} s")
-    if sc.traffic.source == "ca":
-        cell = sc.traffic.ca.cell_length
-        if abs(sc.traffic.step - 1.0) > 1e-12:
-            raise ConfigError(src, "traffic.step", sc.traffic.step, 'the CA runs at a 1 s step: set traffic.step = 1.0')
-        del cell
+    if sc.traffic.source == "ca" and abs(sc.traffic.step - 1.0) > 1e-12:
+        raise ConfigError(src, "traffic.step", sc.traffic.step, 'the CA runs at a 1 s step: set traffic.step = 1.0')
     if sc.bridge.model == "modal-file" and sc.bridge.path:
         p = Path(sc.bridge.path)
         p = p if p.is_absolute() else sc.base_dir / p

@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +27,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cosim import seeds
-from cosim.config import VERIFICATION_MODELS, Scenario
+from cosim.config import Scenario
 from cosim.errors import ConfigError, DivergenceError
 from cosim.integrator import CoupledIntegrator
 from cosim.recorders import DeckEnvelope, OutputSampler, ResponseRecorder
@@ -226,8 +225,8 @@ def prepare(scenario: Scenario):
     for e in np.asarray(elements).tolist():
         if e not in known_e:
             raise ConfigError(scenario.source, "output.elements", e, f"no such deck element (1 .. {max(known_e)})")
-    for m in {v.model for v in scenario.traffic.vehicles}:
-        vehicle_model(m if m not in VERIFICATION_MODELS else m)
+    for v in scenario.traffic.vehicles:  # build every listed vehicle now: bad values fail before the run
+        vehicle_model(v)
     return modal, path, road, np.asarray(nodes), np.asarray(elements)
 
 

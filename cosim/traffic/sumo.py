@@ -247,8 +247,6 @@ class SumoTraffic:
 
     def step(self) -> None:
         """Advance SUMO by one traffic step and read the new frame."""
-        import libsumo
-
         if not self._running:
             raise TrafficError("SumoTraffic.step() before reset()")
         self._k += 1
