@@ -7,8 +7,11 @@ traffic and once with the cellular automaton, through :func:`cosim.simulation.ru
 
 * wall time, real-time factor (simulated seconds per wall second);
 * microseconds per structural step split into traffic / contact / solve / recorders
-  (the ``us_per_step_*`` attributes ``run_simulation`` writes in the results file root;
-  contact geometry, roughness and shape functions run inside the solve call on the numba backend);
+  (the ``us_per_step_*`` attributes ``run_simulation`` writes in the results file root):
+  traffic = stepping the source, its frame at the first step of each block and the fleet sync;
+  contact = the vehicle positions of the block's other steps (the source's fast path); solve =
+  the block of Newmark steps, which on the numba backend includes contact geometry, roughness
+  and shape functions; recorders = everything that stores results;
 * the integrator backend, peak memory (``ru_maxrss``) and the resident memory at one third of
   the run and at its end (sampled by a background thread), to show that memory does not grow
   with the duration.

@@ -127,6 +127,43 @@ class StepResult:
     deck_vehicle: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class BlockResult:
+    """What a block of steps (:meth:`CoupledIntegrator.step_block`) produced for the recorders.
+
+    Attributes
+    ----------
+    q
+        (nb, m) modal coordinates after each step.
+    forces
+        (nb, nv, nc) vertical tyre force of every contact of every vehicle slot after each step
+        [N, + down] (NaN for the other contacts), as :meth:`CoupledIntegrator.contact_forces`.
+    deck_s, deck_y, deck_force, deck_vehicle
+        The :class:`StepResult` arrays of all steps, concatenated; step ``b`` is
+        ``offsets[b]:offsets[b + 1]``.
+    offsets
+        (nb + 1,) int.
+
+    On the numba backend the arrays are views of buffers reused by the next block.
+    """
+
+    q: np.ndarray
+    forces: np.ndarray
+    deck_s: np.ndarray
+    deck_y: np.ndarray
+    deck_force: np.ndarray
+    deck_vehicle: np.ndarray
+    offsets: np.ndarray
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+    def step(self, b: int) -> StepResult:
+        """The :class:`StepResult` of step ``b`` of the block (views)."""
+        i0, i1 = int(self.offsets[b]), int(self.offsets[b + 1])
+        return StepResult(self.deck_s[i0:i1], self.deck_y[i0:i1], self.deck_force[i0:i1], self.deck_vehicle[i0:i1])
+
+
 class CoupledIntegrator:
     """Advances bridge modes and vehicles together (Newmark, beta = 1/4, gamma = 1/2).
 
@@ -179,6 +216,10 @@ class CoupledIntegrator:
         kernels.coupled_step(e, e, e, self.vtype, self.q.copy(), self.qd.copy(), self.qdd.copy(), self.u.copy(),
                              self.v.copy(), self.a.copy(), self._Xd, self._Xdi, self._Xt, self._Xti, self._out_f,
                              self._out_i, self._force_all, self.solver_stats.copy())
+        kernels.coupled_steps(np.zeros((1, 3, 0)), self.vtype, self.q.copy(), self.qd.copy(), self.qdd.copy(),
+                              self.u.copy(), self.v.copy(), self.a.copy(), self._Xd, self._Xdi, self._Xt, self._Xti,
+                              np.zeros((1, self.m)), np.zeros((1, 0, self.nc)), np.zeros((3, 1)), np.zeros(1, np.int64),
+                              np.zeros(2, np.int64), self.solver_stats.copy())
         kernels.warm_up_kinematics()
 
     def _choose_backend(self, backend: str | None) -> str:
@@ -199,7 +240,7 @@ class CoupledIntegrator:
 
     # -- vehicle types and slots ---------------------------------------------
     def _empty_fleet(self) -> None:
-        n, nc = self.n, self.nc
+        n = self.n
         self.ids = np.zeros(0, np.int64)
         self.vtype = np.zeros(0, np.intp)
         self.u = np.zeros((0, n))
@@ -304,6 +345,7 @@ class CoupledIntegrator:
             self._out_i = np.zeros(nv * self.nc, np.int64)
             self._force_all = np.full((nv, self.nc), np.nan)
             self._stepped = False
+            self._blk = None  # buffers of step_block, sized for this fleet
 
     def add(self, ids: np.ndarray, types: np.ndarray, s_front: np.ndarray, y: np.ndarray) -> None:
         """Add vehicles at static equilibrium on the (rigid, rough) road under them.
@@ -447,6 +489,57 @@ class CoupledIntegrator:
                                  self.solver_stats)
         self._stepped = True
         return StepResult(of[0, :p], of[1, :p], of[2, :p], self._out_i[:p])
+
+    def step_block(self, kin: np.ndarray) -> BlockResult:
+        """Advance ``nb`` steps with the same vehicles: ``kin[b]`` is their state at the end of step ``b``.
+
+        The same steps as ``nb`` calls of :meth:`step`, in one compiled call on the numba backend
+        (the lockstep loop makes one block per traffic step, inside which no vehicle enters or
+        leaves).
+
+        Parameters
+        ----------
+        kin
+            (nb, 3, nv) per step and vehicle slot: front bumper path position [m], lateral
+            position [m] and speed [m/s] at the end of the step.
+
+        Returns
+        -------
+        The modal coordinates, tyre forces and on-deck contacts of every step (:class:`BlockResult`;
+        on the numba backend, views of buffers that the next block overwrites).
+        """
+        kin = np.ascontiguousarray(kin, np.float64)
+        nb, nv = kin.shape[0], self.count
+        if kin.shape[1:] != (3, nv):
+            raise ValueError(f"step_block: kin has shape {kin.shape}, expected (nb, 3, {nv})")
+        if self.backend != "numba":
+            qs, fs, res = [], [], []
+            slots = np.arange(nv)
+            for b in range(nb):
+                r = self._step_numpy(kin[b, 0], kin[b, 1], kin[b, 2])
+                qs.append(self.q.copy())
+                fs.append(self.contact_forces(slots))
+                res.append(r)
+            offsets = np.concatenate([[0], np.cumsum([len(r.deck_s) for r in res])]).astype(np.int64)
+            cat = (lambda name, dt: np.concatenate([getattr(r, name) for r in res]).astype(dt)) if res else \
+                (lambda name, dt: np.zeros(0, dt))
+            return BlockResult(np.array(qs).reshape(nb, self.m), np.array(fs).reshape(nb, nv, self.nc),
+                               cat("deck_s", float), cat("deck_y", float), cat("deck_force", float),
+                               cat("deck_vehicle", np.intp), offsets)
+        cap = nb * max(nv, 1) * self.nc
+        if self._blk is None or self._blk[0].shape[0] < nb or self._blk[2].shape[1] < cap:
+            nbc = max(nb, 64 if self._blk is None else self._blk[0].shape[0])
+            capc = nbc * max(nv, 1) * self.nc
+            self._blk = (np.zeros((nbc, self.m)), np.full((nbc, nv, self.nc), np.nan), np.zeros((3, capc)),
+                         np.zeros(capc, np.int64), np.zeros(nbc + 1, np.int64))
+        QH, FH, of, oi, offs = self._blk
+        QH, FH, offs = QH[:nb], FH[:nb], offs[: nb + 1]
+        P = kernels.coupled_steps(kin, self.vtype, self.q, self.qd, self.qdd, self.u, self.v, self.a, self._Xd,
+                                  self._Xdi, self._Xt, self._Xti, QH, FH, of, oi, offs, self.solver_stats)
+        if nb:
+            self._force_all[...] = FH[nb - 1]
+            self._stepped = True
+        return BlockResult(QH, FH, of[0, :P], of[1, :P], of[2, :P], oi[:P], offs)
 
     def _step_numpy(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray) -> StepResult:
         """:meth:`step` in batched numpy operations (the reference implementation)."""

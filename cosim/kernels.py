@@ -621,6 +621,50 @@ def coupled_step(s_front, y, speed, vtype, q_io, qd_io, qdd_io, u, v, acc, Xd, X
     return n_deck
 
 
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def coupled_steps(KIN, vtype, q_io, qd_io, qdd_io, u, v, acc, Xd, Xdi, Xt, Xti, QH, FH, out_f, out_i, offsets, ctrl):
+    """``nb`` consecutive :func:`coupled_step` calls in one compiled call (a block of structural steps).
+
+    The vehicles do not change inside the block (the lockstep loop makes one block per traffic
+    step), only their positions: ``KIN[b]`` holds them at the end of step ``b``.  The state is
+    updated in place as by ``nb`` calls of :func:`coupled_step`, with the same arithmetic.
+
+    Parameters
+    ----------
+    KIN
+        (nb, 3, nv) front position [m], lateral position [m], speed [m/s] of every slot at the
+        end of each step.
+    vtype, q_io, qd_io, qdd_io, u, v, acc, Xd, Xdi, Xt, Xti, ctrl
+        As :func:`coupled_step`.
+    QH
+        (nb, m) output: modal coordinates after each step.
+    FH
+        (nb, nv, nc) output: tyre force of every vertical contact after each step [N, + down]
+        (NaN elsewhere), the ``force_all`` of :func:`coupled_step`.
+    out_f, out_i
+        (3, >= P) and (>= P,) outputs: the on-deck vertical contacts of all steps, concatenated
+        (``out_f``/``out_i`` of :func:`coupled_step`), step ``b`` at ``offsets[b]:offsets[b + 1]``.
+    offsets
+        (nb + 1,) int64 output.
+
+    Returns
+    -------
+    int
+        ``P = offsets[nb]``, the number of on-deck contact entries written.
+    """
+    nb = KIN.shape[0]
+    m = q_io.shape[0]
+    offsets[0] = 0
+    for b in range(nb):
+        o = offsets[b]
+        p = coupled_step(KIN[b, 0], KIN[b, 1], KIN[b, 2], vtype, q_io, qd_io, qdd_io, u, v, acc, Xd, Xdi, Xt, Xti,
+                         out_f[:, o:], out_i[o:], FH[b], ctrl)
+        offsets[b + 1] = o + p
+        for i in range(m):
+            QH[b, i] = q_io[i]
+    return offsets[nb]
+
+
 @njit(cache=True, nogil=True)
 def interp_kinematics(C, rows, tau, h, periodic, s_min, plen, out):
     """Position [m], lateral position [m] and speed [m/s] of ``rows`` of a cubic step interpolant.

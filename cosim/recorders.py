@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,29 @@ class OutputSampler:
             out.append((self.next_j, min(max(alpha, 0.0), 1.0)))
             self.next_j += 1
         return out
+
+    def due_block(self, k0: int, k1: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The samples :meth:`due` reports over the steps ``k0 .. k1`` (calls for each step in turn).
+
+        Returns
+        -------
+        j, k, alpha
+            Sample indices, the step each falls in (``(k - 1, k]``), and its weight on step ``k``.
+        """
+        js, ks, al = [], [], []
+        while self.next_j * self.every <= k1 + 1e-9:
+            kj = self.next_j * self.every
+            k = max(k0, math.ceil(kj - 1e-9))  # the first step with kj <= k + 1e-9 (as due() tests it)
+            while k > k0 and kj <= k - 1 + 1e-9:
+                k -= 1
+            while not kj <= k + 1e-9:
+                k += 1
+            alpha = 1.0 - (k - kj) if k > 0 else 1.0
+            js.append(self.next_j)
+            ks.append(k)
+            al.append(min(max(alpha, 0.0), 1.0))
+            self.next_j += 1
+        return np.array(js, np.int64), np.array(ks, np.int64), np.array(al, float)
 
 
 class ResponseRecorder:
@@ -102,10 +126,8 @@ class ResponseRecorder:
         self.extreme = np.zeros((len(nodes), 3))
         self.extreme_time = np.zeros((len(nodes), 3))
 
-    def forces_of(self, integ: CoupledIntegrator) -> np.ndarray:
-        """Vertical wheel forces of the stored vehicles after the last step (NaN when absent)."""
-        if not len(self.veh_ids) or not integ.count:
-            return np.full((len(self.veh_ids), self.n_wheels), np.nan)
+    def _map_slots(self, integ: CoupledIntegrator) -> None:
+        """Rows of the stored vehicles among the integrator's slots (refreshed when the fleet changes)."""
         if getattr(self, "_slots_of", None) is not integ.ids:  # the fleet changed (integ.ids is replaced then)
             slot_of = {int(v): i for i, v in enumerate(integ.ids.tolist())}
             pairs = [(i, slot_of[int(v)]) for i, v in enumerate(self.veh_ids.tolist()) if int(v) in slot_of]
@@ -113,15 +135,110 @@ class ResponseRecorder:
             self._rows_slot = np.array([p[1] for p in pairs], np.intp)
             self._all_present = len(pairs) == len(self.veh_ids)  # then rows_out is 0, 1, 2, ...
             self._slots_of = integ.ids
+
+    def forces_of(self, integ: CoupledIntegrator) -> np.ndarray:
+        """Vertical wheel forces of the stored vehicles after the last step (NaN when absent)."""
+        if not len(self.veh_ids) or not integ.count:
+            return np.full((len(self.veh_ids), self.n_wheels), np.nan)
+        self._map_slots(integ)
         if not len(self._rows_slot):
             return np.full((len(self.veh_ids), self.n_wheels), np.nan)
         f = integ.contact_forces(self._rows_slot)  # a new (k, nc) array, NaN beyond each vehicle's wheels
-        if self._all_present and f.shape[1] >= self.n_wheels:
-            return f[:, : self.n_wheels]
-        out = np.full((len(self.veh_ids), self.n_wheels), np.nan)
-        n = min(self.n_wheels, f.shape[1])
-        out[self._rows_out, :n] = f[:, :n]
+        return self._place(f[None])[0]
+
+    def _place(self, f: np.ndarray) -> np.ndarray:
+        """(r, k, nc) forces of the slots ``_rows_slot`` -> (r, vehicles, n_wheels), NaN for absent vehicles."""
+        if self._all_present and f.shape[2] >= self.n_wheels:
+            return f[:, :, : self.n_wheels]
+        out = np.full((f.shape[0], len(self.veh_ids), self.n_wheels), np.nan)
+        n = min(self.n_wheels, f.shape[2])
+        out[:, self._rows_out, :n] = f[:, :, :n]
         return out
+
+    def block_forces(self, integ: CoupledIntegrator, forces: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """(len(rows), vehicles, n_wheels) wheel forces of the stored vehicles at some steps of a block.
+
+        Parameters
+        ----------
+        integ
+            The integrator (for the slots of the stored vehicles).
+        forces
+            (nb, nv, nc) tyre forces of every slot of the block (:attr:`BlockResult.forces`).
+        rows
+            Steps of the block wanted.
+        """
+        rows = np.asarray(rows, np.intp)
+        if not len(self.veh_ids) or not integ.count:
+            return np.full((len(rows), len(self.veh_ids), self.n_wheels), np.nan)
+        self._map_slots(integ)
+        if not len(self._rows_slot):
+            return np.full((len(rows), len(self.veh_ids), self.n_wheels), np.nan)
+        return self._place(forces[rows[:, None], self._rows_slot[None, :]])
+
+    def record_block(self, integ: CoupledIntegrator, k0: int, res, due: tuple[np.ndarray, np.ndarray, np.ndarray],
+                     rate: float) -> None:
+        """Record the output samples that fall in a block of steps ``k0 .. k0 + nb - 1``.
+
+        Equal to :meth:`sample` at every due step (and :meth:`remember` at the steps before), for
+        the samples of :meth:`OutputSampler.due_block`; ends by remembering the block's last step.
+
+        Parameters
+        ----------
+        integ
+            The integrator.
+        k0
+            Number of the block's first step.
+        res
+            The :class:`~cosim.integrator.BlockResult` of the block.
+        due
+            ``(j, k, alpha)`` of :meth:`OutputSampler.due_block` for the block.
+        rate
+            Output rate [Hz] (sample ``j`` is at ``j / rate`` s).
+        """
+        js, ks, al = due
+        nb = len(res)
+        if len(js):
+            r = ks - k0  # row of each sample's step in the block
+            q_now = res.q[r]
+            f_now = self.block_forces(integ, res.forces, r)
+            interp = al < 1.0
+            if self._q_prev is not None and interp.any():
+                i = np.flatnonzero(interp)
+                rp = r[i] - 1  # the step before (-1: the remembered one before the block)
+                inside = rp >= 0
+                q_before = np.empty((len(i), q_now.shape[1]))
+                f_before = np.empty((len(i), *f_now.shape[1:]))
+                q_before[~inside] = self._q_prev
+                f_before[~inside] = self._f_prev
+                if inside.any():
+                    q_before[inside] = res.q[rp[inside]]
+                    f_before[inside] = self.block_forces(integ, res.forces, rp[inside])
+                a = al[i]
+                q_now = q_now.copy()
+                f_now = np.array(f_now, copy=True)
+                q_now[i] = (1.0 - a)[:, None] * q_before + a[:, None] * q_now[i]
+                f_now[i] = (1.0 - a)[:, None, None] * f_before + a[:, None, None] * f_now[i]
+            self._push(js / rate, q_now, f_now)
+        if nb:
+            self.remember(res.q[nb - 1], self.block_forces(integ, res.forces, np.array([nb - 1]))[0])
+
+    def _push(self, t: np.ndarray, q: np.ndarray, forces: np.ndarray) -> None:
+        """Buffer several samples (already interpolated) at times ``t`` [s]."""
+        if self._buf_q is None:
+            self._buf_q = np.zeros((self._block, q.shape[1]))
+            self._buf_t = np.zeros(self._block)
+            self._buf_f = np.zeros((self._block, *forces.shape[1:]))
+        i = 0
+        while i < len(t):
+            n = min(len(t) - i, self._block - self._nbuf)
+            k = self._nbuf
+            self._buf_q[k:k + n] = q[i:i + n]
+            self._buf_t[k:k + n] = t[i:i + n]
+            self._buf_f[k:k + n] = forces[i:i + n]
+            self._nbuf = k + n
+            i += n
+            if self._nbuf == self._block:
+                self.flush()
 
     def sample(self, t: float, q: np.ndarray, forces: np.ndarray, alpha: float) -> None:
         """Record one output sample: ``alpha`` weights the current step against the previous one.
@@ -217,6 +334,18 @@ class DeckEnvelope:
         self.k += 1
         if self.k == self.block:
             self.flush()
+
+    def add_block(self, t: np.ndarray, Q: np.ndarray) -> None:
+        """Buffer the modal coordinates ``Q`` (nb, m) of several steps at times ``t`` (nb,) [s]."""
+        i = 0
+        while i < len(t):
+            n = min(len(t) - i, self.block - self.k)
+            self.Q[self.k:self.k + n] = Q[i:i + n]
+            self.T[self.k:self.k + n] = t[i:i + n]
+            self.k += n
+            i += n
+            if self.k == self.block:
+                self.flush()
 
     def flush(self) -> None:
         """Evaluate the buffered steps and update the envelopes."""

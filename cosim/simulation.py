@@ -4,13 +4,19 @@
 
     traffic.reset(); warm-up (traffic only)
     static equilibrium of bridge + vehicles present          (no start-up transient)
-    for k = 1 .. n_steps:                                    t = k dt (never accumulated)
+    for each block of structural steps k .. kb               (t = k dt, never accumulated)
         step the traffic when t passes its clock             (SUMO 0.1 s, CA 1 s)
         frame = traffic.frame_at(t)                          (interpolated inside the step)
         sync vehicles: new ids enter at static equilibrium on the road under them; gone ids leave
-        contacts -> modal values, slopes and roughness under every wheel
-        Newmark step of [modes + all vehicle DOFs]           (cosim.integrator)
-        recorders.sample(k)
+        kb = the last step inside this traffic step          (kb = k for a source without a fast path)
+        positions of the same vehicles at k+1 .. kb          (the source's kinematics_fn, no frames)
+        Newmark steps of [modes + all vehicle DOFs]          (cosim.integrator.step_block: one
+                                                              compiled call; contacts, modal values
+                                                              and roughness under every wheel inside)
+        recorders: output samples, envelopes, EMTL, fatigue counters of the block
+
+A block gives the results of single steps to the bit (tests/test_blocks.py); it only saves
+the per-step cost of Python.
 
 Traffic is one-way coupled (the bridge does not change how people drive).
 """
@@ -230,6 +236,21 @@ def prepare(scenario: Scenario):
     return modal, path, road, np.asarray(nodes), np.asarray(elements)
 
 
+def _last_step_before(t_traffic: float, t0: float, dt: float, k: int, n_steps: int) -> int:
+    """The last structural step ``kb >= k`` (at most ``n_steps``) with ``t0 + kb dt`` not past the traffic
+    clock ``t_traffic`` (the test the loop uses to step the traffic: ``t > t_traffic + 1e-9 max(1, t)``)."""
+    def inside(j: int) -> bool:
+        t = t0 + j * dt
+        return not t > t_traffic + 1e-9 * max(1.0, t)
+
+    kb = min(n_steps, max(k, int(math.floor((t_traffic - t0) / dt))))
+    while kb > k and not inside(kb):
+        kb -= 1
+    while kb < n_steps and inside(kb + 1):
+        kb += 1
+    return kb
+
+
 def _write_deck_outputs(writer, scenario: Scenario, envelope: DeckEnvelope, emtl, summary: dict) -> None:
     """Envelopes of every node and element, the EMTL envelope and the fatigue results."""
     envelope.write(writer)
@@ -306,7 +327,6 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         integ = CoupledIntegrator(modal.omega, modal.damping, dt, contact)
         fleet = Fleet(integ, _model_factory(scenario, source))
         source.reset()
-        every = int(round(scenario.traffic.step / dt))
         n_warm = int(round(scenario.run.warmup / scenario.traffic.step))
         if hasattr(source, "warm_up"):
             source.warm_up(n_warm)
@@ -325,7 +345,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         rec = ResponseRecorder(writer, modal, nodes, points, sel, nw, elements)
         deck = scenario.output.deck
         envelope = emtl = emtl_series = None
-        emtl_prev = emtl_now = np.zeros(len(nodes))
+        emtl_prev = np.zeros(len(nodes))
         if deck:
             envelope = DeckEnvelope(modal)
             envelope.add(0.0, integ.q)
@@ -343,60 +363,61 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             if deck:
                 emtl_series.append(np.zeros((1, len(nodes))))
         rec.remember(integ.q, zero_forces)
-        timers = np.zeros(4)  # traffic, contact, solve, recorders
-        fast_kin = None  # positions of the vehicle slots inside the current traffic step (cosim.traffic.interpolate)
+        timers = np.zeros(4)  # traffic, contact (vehicle kinematics of the block), solve, recorders
         e_ref = max(integ.bridge_energy(), 1e-12)
+        rate = scenario.output.rate
         bar = tqdm(total=n_steps, desc="cosim", unit="step", disable=not progress, leave=False, mininterval=0.5)
-        for k in range(1, n_steps + 1):
-            t = t0 + k * dt
+        k = 1
+        while k <= n_steps:  # one block of structural steps per traffic step (or per step without a fast path)
             c0 = time.perf_counter()
+            t = t0 + k * dt
             if t > source.time + 1e-9 * max(1.0, t):
                 source.step()
                 traffic_rec.record(source.current if hasattr(source, "current") else source.frame_at(source.time))
-                fast_kin = None
-            if fast_kin is None:  # a frame: vehicles enter and leave (every step for sources without a fast path)
-                frame = source.frame_at(t)
-                c1 = time.perf_counter()
-                fleet.sync(frame)
-                kin = fleet.kinematics(frame)
-                fast_kin = step_kinematics(source, fleet._rows)
-            else:  # inside a traffic step: the same vehicles, positions only
-                kin = fast_kin(t)
-                c1 = time.perf_counter()
+            frame = source.frame_at(t)  # vehicles enter and leave here, at the block's first step
+            fleet.sync(frame)
+            fast_kin = step_kinematics(source, fleet._rows)
+            kb = k if fast_kin is None else _last_step_before(source.time, t0, dt, k, n_steps)
+            c1 = time.perf_counter()
+            kin = np.empty((kb - k + 1, 3, integ.count))
+            kin[0, 0], kin[0, 1], kin[0, 2] = fleet.kinematics(frame)
+            for b in range(1, kb - k + 1):  # inside the traffic step: the same vehicles, positions only
+                kin[b] = fast_kin(t0 + (k + b) * dt)
             c2 = time.perf_counter()
-            result = integ.step(kin[0], kin[1], kin[2])
+            res = integ.step_block(kin)
             c3 = time.perf_counter()
+            times = (k + np.arange(kb - k + 1)) * dt
+            due = sampler.due_block(k, kb)
             if deck:
-                envelope.add(k * dt, integ.q)
-                emtl.add_step(result, t=k * dt)
-            due = sampler.due(k)
-            if due or k % 1000 == 0:
-                forces = rec.forces_of(integ)
-                if deck:
-                    emtl_now = emtl.selected_loads
-                for j, alpha in due:
-                    rec.sample(j / scenario.output.rate, integ.q, forces, alpha)
-                    if deck:
-                        emtl_series.append(((1.0 - alpha) * emtl_prev + alpha * emtl_now)[None])
-                rec.remember(integ.q, forces)
-                if k % 1000 == 0:
-                    integ.check_finite(k, k * dt)
-                    e = integ.bridge_energy()
-                    if k * dt <= 1.0:
-                        e_ref = max(e_ref, e)
-                    elif e > 1e8 * e_ref:
-                        raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {k}, t = {k * dt:.4f} s")
-            elif sampler.next_j * sampler.every < k + 1 + 1e-9:
-                rec.remember(integ.q, rec.forces_of(integ))
-            if deck:
-                emtl_prev = emtl.selected_loads
+                envelope.add_block(times, res.q)
+                loads = np.empty((kb - k + 2, len(nodes)))  # EMTL of the selected nodes; row 0: the step before
+                loads[0] = emtl_prev
+                for b in range(kb - k + 1):
+                    emtl.add_step(res.step(b), t=float(times[b]))
+                    loads[b + 1] = emtl.selected_loads
+                js, ks, al = due
+                if len(js):
+                    r = ks - k
+                    emtl_series.append((1.0 - al)[:, None] * loads[r] + al[:, None] * loads[r + 1])
+                emtl_prev = loads[-1]
+            rec.record_block(integ, k, res, due, rate)
+            if not np.isfinite(res.q).all() or not np.isfinite(integ.u).all():
+                bad = np.flatnonzero(~np.isfinite(res.q).all(axis=1))
+                kk = k + int(bad[0]) if len(bad) else kb
+                integ.check_finite(kk, kk * dt)
+                raise DivergenceError(f"non-finite bridge response at step {kk}, t = {kk * dt:.6f} s")
+            e = integ.bridge_energy()
+            if kb * dt <= 1.0:
+                e_ref = max(e_ref, e)
+            elif e > 1e8 * e_ref:
+                raise DivergenceError(f"bridge energy grew {e / e_ref:.3g}-fold by step {kb}, t = {kb * dt:.4f} s")
             c4 = time.perf_counter()
             timers[0] += c1 - c0
             timers[1] += c2 - c1
             timers[2] += c3 - c2
             timers[3] += c4 - c3
-            if k % 500 == 0:
-                bar.update(500)
+            bar.update(kb - k + 1)
+            k = kb + 1
         bar.close()
         integ.check_finite(n_steps, n_steps * dt)
         rec.flush()

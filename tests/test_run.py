@@ -16,7 +16,6 @@ import pytest
 from cosim.cli import main
 from cosim.config import load_scenario
 from cosim.errors import DivergenceError
-from cosim.simulation import run_simulation
 
 from conftest import ROOT
 

@@ -51,7 +51,7 @@ import dataclasses
 import logging
 import math
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -263,6 +263,39 @@ class CATraffic:
             speed=np.maximum(speed, 0.0),
             accel=accel,
         )
+
+    def kinematics_fn(self, rows: np.ndarray) -> "Callable[[float], np.ndarray] | None":
+        """``t -> (3, k)`` position [m], lateral position [m] and speed [m/s] of ``rows`` over the current step.
+
+        The lockstep loop's fast path (:func:`cosim.traffic.interpolate.step_kinematics`): the values
+        of :meth:`frame_at` (``s``, ``y``, ``speed`` of the rows), with the same arithmetic, by one
+        compiled call (:func:`cosim.kernels.ca_kinematics`) and no frame.  Valid until the next
+        :meth:`step`; the returned array is reused by every call.  ``None`` without numba.
+
+        Parameters
+        ----------
+        rows
+            (k,) indices of the vehicles wanted (the order of the frames' ``ids``).
+        """
+        from cosim import kernels
+
+        if not kernels.HAVE_NUMBA:
+            return None
+        rows = np.ascontiguousarray(rows, np.int64)
+        out = np.empty((3, len(rows)))
+        h = self.traffic_step
+        t_start = self.time - h
+        c = np.ascontiguousarray(self._c, np.float64)
+        lc = tuple(np.ascontiguousarray(a, np.float64) for a in (self._lc_t0, self._lc_y0, self._lc_vy0, self._lc_y1))
+        D, s_min, plen = float(self.lane_change_duration), float(self.path.s_min), float(self.path.length)
+        kin = kernels.ca_kinematics
+
+        def fn(t: float) -> np.ndarray:
+            tau = min(max((t - t_start) / h, 0.0), 1.0)
+            kin(c, lc[0], lc[1], lc[2], lc[3], rows, t, tau, h, D, s_min, plen, out)
+            return out
+
+        return fn
 
     def vehicle_info(self) -> dict[int, tuple[str, str]]:
         """``{id: (class name, "ca.<id>")}`` of every vehicle."""

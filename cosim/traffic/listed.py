@@ -10,6 +10,7 @@ left the exit road.  Positions are exact at any time (no interpolation).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -61,6 +62,7 @@ class ListedTraffic:
         self._lane = np.array([v.lane for v in self.vehicles], dtype=np.int16)
         self._y = self.path.lane_center(self._lane) + np.array([v.offset for v in self.vehicles])
         self._k = 0
+        self._last: np.ndarray | None = None  # vehicles of the last frame_at
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> "ListedTraffic":
@@ -72,6 +74,7 @@ class ListedTraffic:
     def reset(self) -> None:
         """Back to time 0."""
         self._k = 0
+        self._last = None
 
     def step(self) -> None:
         """Advance the clock by one traffic step."""
@@ -84,12 +87,43 @@ class ListedTraffic:
 
     def frame_at(self, t: float) -> TrafficFrame:
         """Exact positions at time ``t`` [s]."""
-        s = self._pos + self._overhang + self._speed * (t - self._enter)
-        present = (t >= self._enter - 1e-12) & (s - self._length <= self.path.s_max)
-        idx = np.flatnonzero(present)
+        s, idx = self._state(t)
+        self._last = idx
         zeros = np.zeros(len(idx))
         return TrafficFrame(t, idx, self._cls[idx], s[idx], self._y[idx], self._lane[idx], self._speed[idx], zeros,
                             self.classes)
+
+    def _state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Front positions [m] of all listed vehicles at ``t`` and the indices of those on the path."""
+        s = self._pos + self._overhang + self._speed * (t - self._enter)
+        return s, np.flatnonzero((t >= self._enter - 1e-12) & (s - self._length <= self.path.s_max))
+
+    def kinematics_fn(self, rows: np.ndarray) -> Callable[[float], np.ndarray] | None:
+        """``t -> (3, k)`` position [m], lateral position [m] and speed [m/s] of ``rows`` up to the traffic clock.
+
+        The lockstep loop's fast path (:func:`cosim.traffic.interpolate.step_kinematics`): ``rows``
+        index the vehicles of the last :meth:`frame_at`; the values are those of :meth:`frame_at`
+        (same arithmetic).  ``None`` when a vehicle enters or leaves between that frame and the end
+        of the current traffic step (then the loop takes a frame at every structural step, so
+        vehicles enter at their exact step).  The returned array is reused by every call.
+        """
+        if self._last is None:
+            return None
+        t_end = self.time
+        for t in (t_end, t_end + 1e-9 * max(1.0, abs(t_end))):  # the loop's tolerance on the clock
+            if not np.array_equal(self._state(t)[1], self._last):
+                return None
+        sel = self._last[np.asarray(rows, np.intp)]
+        base = self._pos[sel] + self._overhang[sel]
+        speed, enter, y = self._speed[sel], self._enter[sel], self._y[sel]
+        out = np.empty((3, len(sel)))
+        out[1], out[2] = y, speed
+
+        def fn(t: float) -> np.ndarray:
+            out[0] = base + speed * (t - enter)
+            return out
+
+        return fn
 
     @property
     def current(self) -> TrafficFrame:

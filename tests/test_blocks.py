@@ -1,0 +1,212 @@
+"""The block path of the lockstep loop: one compiled call per traffic step.
+
+Inside a traffic step no vehicle enters or leaves, so ``cosim run`` advances all its
+structural steps in one call (:meth:`CoupledIntegrator.step_block`) and records them
+together (:meth:`OutputSampler.due_block`, :meth:`ResponseRecorder.record_block`,
+:meth:`DeckEnvelope.add_block`).  Checked here against the step-by-step path it replaces:
+
+* ``step_block`` equals ``nb`` calls of ``step`` to the bit (both backends): modal history,
+  tyre forces, on-deck contacts, final state;
+* ``due_block`` reports exactly the samples of ``due`` called step by step, for output
+  intervals that are whole, fractional and shorter than a step, over random block splits;
+* whole runs (CA traffic on the prototype with every output, and listed vehicles entering
+  between traffic steps) equal the same runs without the fast path (a frame and one step at a
+  time, the path of sources that offer none) to the bit;
+* the sources' fast paths (``kinematics_fn``) return the values of their frames.
+"""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from cosim import kernels
+from cosim.bridge import modal as modal_mod
+from cosim.bridge import prototype
+from cosim.config import ListedVehicle, PrototypeConfig, load_scenario, loads_scenario
+from cosim.integrator import CoupledIntegrator
+from cosim.interaction import DeckContact
+from cosim.recorders import OutputSampler
+from cosim.road import RoadProfile
+from cosim.traffic.base import RoadPath
+from cosim.vehicles.models import vehicle_model
+
+from conftest import ROOT
+
+SMALL = PrototypeConfig(spans=(12.0, 15.0), elements_per_span=(6, 8), n_girders=3, strips_between_girders=2)
+BACKENDS = ["numpy"] + (["numba"] if kernels.HAVE_NUMBA else [])
+
+
+@pytest.fixture(scope="module")
+def small():
+    return modal_mod.modal_model_from_structure(prototype.build(SMALL), n_modes=8)
+
+
+def _fleet(modal, backend: str, seed: int):
+    """A random mixed fleet on a ring over the small deck, with roughness, at static equilibrium."""
+    rng = np.random.default_rng(seed)
+    length = float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0])
+    path = RoadPath(approach=15.0, bridge=length, exit=15.0, lanes=2, lane_width=3.0, periodic=True)
+    road = RoadProfile.generate(1e-4, path.length, np.random.default_rng(seed + 100), origin=path.s_min)
+    it = CoupledIntegrator(modal.omega, modal.damping, 0.002, DeckContact(modal, path, road), backend=backend)
+    names = ["car", "light_truck", "heavy_truck"]
+    types = [it.register(n, vehicle_model(n)) for n in names]
+    types.append(it.register("force", vehicle_model(ListedVehicle(model="moving_force", weight=4e4))))
+    nv = 9
+    s0 = rng.uniform(path.s_min, path.s_max, nv)
+    y = rng.choice([-1.5, 1.5], nv) + rng.normal(0.0, 0.2, nv)
+    it.add(np.arange(nv), np.array([types[i % 4] for i in range(nv)]), s0, y)
+    it.static_solve(s0, y)
+    speed = rng.uniform(10.0, 30.0, nv)
+    return it, path, s0, y, speed
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_step_block_equals_single_steps(small, backend: str) -> None:
+    a, path, s0, y, speed = _fleet(small, backend, 3)
+    b, *_ = _fleet(small, backend, 3)
+    nb = 60  # wheels come onto and leave the deck within the block
+    times = 0.002 * np.arange(1, nb + 1)
+    kin = np.stack([np.stack([path.wrap(s0 + speed * t), y + 0.1 * np.sin(t), speed]) for t in times])
+    res = a.step_block(kin)
+    q, forces, deck = [], [], []
+    for k in range(nb):
+        r = b.step(kin[k, 0], kin[k, 1], kin[k, 2])
+        q.append(b.q.copy())
+        forces.append(b.contact_forces(np.arange(b.count)))
+        deck.append((r.deck_s.copy(), r.deck_y.copy(), r.deck_force.copy(), r.deck_vehicle.copy()))
+    assert len(res) == nb and res.q.shape == (nb, a.m) and res.forces.shape == (nb, a.count, a.nc)
+    assert np.array_equal(res.q, np.array(q))
+    assert np.array_equal(res.forces, np.array(forces), equal_nan=True)
+    counts = [len(d[0]) for d in deck]
+    assert max(counts) > min(counts) > 0
+    for k in range(nb):
+        rk = res.step(k)
+        for got, want in zip((rk.deck_s, rk.deck_y, rk.deck_force, rk.deck_vehicle), deck[k]):
+            assert np.array_equal(got, want)
+    for name in ("q", "qd", "qdd", "u", "v", "a"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    # the per-step view of the last step stays consistent after a block
+    assert np.array_equal(a.contact_forces(np.arange(a.count)), forces[-1], equal_nan=True)
+
+
+def test_step_block_agrees_across_backends(small) -> None:
+    if not kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    ref, path, s0, y, speed = _fleet(small, "numpy", 5)
+    fast, *_ = _fleet(small, "numba", 5)
+    times = 0.002 * np.arange(1, 41)
+    kin = np.stack([np.stack([path.wrap(s0 + speed * t), y, speed]) for t in times])
+    r0, r1 = ref.step_block(kin), fast.step_block(kin)
+    scale = np.abs(r0.q).max()
+    assert np.abs(r1.q - r0.q).max() <= 1e-10 * scale
+    np.testing.assert_allclose(r1.forces, r0.forces, rtol=1e-10, atol=1e-6)  # N, of forces ~1e4-1e5 N
+    assert np.array_equal(r0.offsets, r1.offsets)
+
+
+def test_step_block_rejects_a_wrong_fleet_size(small) -> None:
+    it, *_ = _fleet(small, BACKENDS[-1], 1)
+    with pytest.raises(ValueError, match=r"expected \(nb, 3, 9\)"):
+        it.step_block(np.zeros((4, 3, 8)))
+
+
+@pytest.mark.parametrize("every", [1.0, 2.0, 2.5, 10.0 / 3.0, 0.4, 1.0 / 3.0, 7.3])
+def test_due_block_equals_due_step_by_step(every: float) -> None:
+    rng = np.random.default_rng(int(every * 1000))
+    one, blocks = OutputSampler(every=every), OutputSampler(every=every)
+    want = [(j, 0, a) for j, a in one.due(0)]
+    got = [(j, 0, a) for j, a in blocks.due(0)]
+    assert got == want
+    n = 400
+    for k in range(1, n + 1):
+        want += [(j, k, a) for j, a in one.due(k)]
+    k = 1
+    while k <= n:
+        kb = min(n, k + int(rng.integers(0, 40)))
+        js, ks, al = blocks.due_block(k, kb)
+        assert np.all((ks >= k) & (ks <= kb))
+        got += list(zip(js.tolist(), ks.tolist(), al.tolist()))
+        k = kb + 1
+    assert got == want
+    assert len(want) == int(np.floor(n / every + 1e-9)) + 1
+
+
+def _runs(scenario, tmp_path, monkeypatch, name: str):
+    """The scenario run with the block path and without it (a frame and one step at a time)."""
+    import cosim.simulation as sim
+
+    fast = sim.run_simulation(scenario, tmp_path / f"{name}-blocks.h5", progress=False, figures=False, report=False)
+    monkeypatch.setattr(sim, "step_kinematics", lambda source, rows: None)
+    slow = sim.run_simulation(scenario, tmp_path / f"{name}-steps.h5", progress=False, figures=False, report=False)
+    monkeypatch.undo()
+    return fast, slow
+
+
+def _same_results(a, b, names, rtol: float) -> dict[str, float]:
+    worst = {}
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        for name in names:
+            x, y = fa[name][...], fb[name][...]
+            assert x.shape == y.shape, name
+            assert np.array_equal(np.isnan(x), np.isnan(y)), name
+            ok = ~np.isnan(x)
+            scale = max(float(np.abs(y[ok]).max()), 1e-300) if ok.any() else 1.0
+            worst[name] = float(np.abs(x[ok] - y[ok]).max() / scale) if ok.any() else 0.0
+            assert worst[name] <= rtol, (name, worst[name])
+    return worst
+
+
+OUTPUTS = ["time", "modal/q", "nodes/displacement", "points/displacement", "elements/stress",
+           "vehicles/contact_force"]
+DECK = ["emtl/nodes", "envelopes/displacement_min", "envelopes/displacement_max", "envelopes/stress_min",
+        "envelopes/stress_max", "envelopes/emtl_min", "fatigue/damage_per_hour"]
+
+
+def test_ca_run_with_blocks_equals_step_by_step(tmp_path, monkeypatch) -> None:
+    """CA traffic on the prototype, every output on, 3 s: blocks of 500 steps against single steps."""
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml",
+                       ["run.duration=3.0", "run.warmup=5.0", 'traffic.source="ca"', "traffic.step=1.0",
+                        "output.rate=150.0"])  # 150 Hz: samples between structural steps
+    fast, slow = _runs(sc, tmp_path, monkeypatch, "ca")
+    _same_results(fast, slow, OUTPUTS + DECK, 0.0)  # the same arithmetic: equal to the bit
+
+
+def test_listed_vehicles_entering_between_traffic_steps(tmp_path, monkeypatch) -> None:
+    """Listed vehicles entering at times off the traffic clock enter at the same structural step."""
+    text = (ROOT / "scenarios" / "verification" / "sprung_mass_beam.toml").read_text()
+    text += ("\n[[traffic.vehicles]]\nmodel = \"car\"\nspeed = 22.0\nlane = 0\nenter = 0.1234\nposition = 0.0\n"
+             "\n[[traffic.vehicles]]\nmodel = \"moving_force\"\nweight = 3.0e4\nspeed = 30.0\nlane = 0\n"
+             "enter = 0.30071\nposition = 0.0\n")
+    sc = loads_scenario(text, ROOT / "scenarios" / "verification" / "entering.toml", ["traffic.step=0.05"])
+    fast, slow = _runs(sc, tmp_path, monkeypatch, "listed")
+    _same_results(fast, slow, OUTPUTS + DECK, 0.0)
+    with h5py.File(fast) as f:
+        veh = f["traffic/vehicles"][...]
+        assert len(veh) == 3
+        lag = veh["t_enter"] - np.array([0.0, 0.1234, 0.30071])  # the traffic record: at traffic steps
+        assert np.all((lag >= -1e-12) & (lag < 0.05 + 1e-12))
+        force = f["vehicles/contact_force"][...]
+        t = f["time"][...]
+    # the car's wheels load the road from its entry step on (NaN before): the first sample after 0.1234 s
+    first = t[np.flatnonzero(np.isfinite(force[:, 1, 0]))[0]]
+    assert 0.1234 <= first <= 0.1234 + 1.0 / 2000.0 + 1e-12
+
+
+def test_ca_kinematics_fn_equals_the_frames() -> None:
+    if not kernels.HAVE_NUMBA:
+        pytest.skip("numba not installed")
+    from cosim.traffic.ca import CATraffic
+    from cosim.traffic.interpolate import step_kinematics
+
+    sc = loads_scenario('[traffic]\nsource = "ca"\nstep = 1.0\ndensity = 33.0\n[run]\nwarmup = 0.0\n', "ca.toml")
+    ca = CATraffic.from_scenario(sc, 7)
+    ca.reset()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ca.step()
+        rows = rng.permutation(ca.n_vehicles)[: ca.n_vehicles - 3]
+        fn = step_kinematics(ca, rows)
+        for t in ca.time - 1.0 + np.array([0.002, 0.25, 0.5, 0.998, 1.0]):
+            f = ca.frame_at(t)
+            assert np.array_equal(fn(t), np.stack([f.s[rows], f.y[rows], f.speed[rows]]))
