@@ -226,61 +226,65 @@ def lu_solve(A, b):
     return x
 
 
-@njit(cache=True, nogil=True)
-def _cell(g, x):
-    """``clip(searchsorted(g, x, "right") - 1, 0, len(g) - 2)``: the grid cell of ``x`` (guess, then walk)."""
-    ne = g.shape[0] - 1
-    i = int((x - g[0]) * (ne / (g[ne] - g[0])))
-    i = min(max(i, 0), ne - 1)
-    while i > 0 and g[i] > x:
-        i -= 1
-    while i < ne - 1 and g[i + 1] <= x:
-        i += 1
-    return i
+@njit(cache=True, nogil=True, fastmath=FASTMATH)
+def _shape_rows(s, y, vertical, speed, gx, gy, coef, enodes, lateral, x0, y_mid, out, out_v):
+    """Modal rows of ``p`` on-deck contacts: ``w`` (vertical) or the lateral shape, and ``speed dw/dx`` (vertical).
 
-
-@njit(cache=True, nogil=True, fastmath=FASTMATH, inline="always")
-def _shape_row(s, yy, vertical, speed, gx, gy, coef, enodes, lateral, x0, y_mid, out, out_v):
-    """Modal row of one on-deck contact: ``w`` (vertical) or the lateral shape, and ``speed dw/dx`` (vertical).
-
-    The point must be finite (the caller tests that it is on the deck).
+    ``s, y, vertical, speed`` (p,); rows written to ``out, out_v`` (>= p, m).  The points must be
+    finite (the caller tests that they are on the deck).  One call for all contacts, with the grid
+    cell search written out: a numba call per contact with array arguments costs more in reference
+    counting than the arithmetic (about 0.1 us a contact).  The cell of ``x`` is
+    ``clip(searchsorted(g, x, "right") - 1, 0, len(g) - 2)`` (a guess on the mean spacing, then a walk).
     """
     m = coef.shape[2]
     nxe = gx.shape[0] - 1
-    x = s + x0
-    yv = yy + y_mid
-    i = _cell(gx, x)
-    j = _cell(gy, yv)
-    hx = gx[i + 1] - gx[i]
-    hy = gy[j + 1] - gy[j]
-    a = min(max(2.0 * (x - gx[i]) / hx - 1.0, -1.0), 1.0)
-    b = min(max(2.0 * (yv - gy[j]) / hy - 1.0, -1.0), 1.0)
-    e = j * nxe + i
-    if vertical:
-        # ACM terms 1, s, t, s^2, st, t^2, s^3, s^2 t, s t^2, t^3, s^3 t, s t^3 and (speed x) their d/dx
-        a2 = a * a
-        b2 = b * b
-        ab = a * b
-        t1, t2, t3, t4, t5 = a, b, a2, ab, b2
-        t6, t7, t8, t9, t10, t11 = a2 * a, a2 * b, a * b2, b2 * b, a2 * ab, ab * b2
-        sx = speed * 2.0 / hx
-        d1, d3, d4, d6, d7, d8 = sx, 2 * a * sx, b * sx, 3 * a2 * sx, 2 * ab * sx, b2 * sx
-        d10, d11 = 3 * a2 * b * sx, b2 * b * sx
-        C = coef[e]
-        for p in range(m):
-            out[p] = (C[0, p] + t1 * C[1, p] + t2 * C[2, p] + t3 * C[3, p] + t4 * C[4, p] + t5 * C[5, p]
-                      + t6 * C[6, p] + t7 * C[7, p] + t8 * C[8, p] + t9 * C[9, p] + t10 * C[10, p] + t11 * C[11, p])
-            out_v[p] = (d1 * C[1, p] + d3 * C[3, p] + d4 * C[4, p] + d6 * C[6, p] + d7 * C[7, p] + d8 * C[8, p]
-                        + d10 * C[10, p] + d11 * C[11, p])
-    else:
-        w0 = 0.25 * (1 - a) * (1 - b)
-        w1 = 0.25 * (1 + a) * (1 - b)
-        w2 = 0.25 * (1 + a) * (1 + b)
-        w3 = 0.25 * (1 - a) * (1 + b)
-        n0, n1, n2, n3 = enodes[e, 0], enodes[e, 1], enodes[e, 2], enodes[e, 3]
-        for p in range(m):
-            out[p] = w0 * lateral[n0, p] + w1 * lateral[n1, p] + w2 * lateral[n2, p] + w3 * lateral[n3, p]
-            out_v[p] = 0.0
+    nye = gy.shape[0] - 1
+    gx0, gy0 = gx[0], gy[0]
+    fx = nxe / (gx[nxe] - gx0)
+    fy = nye / (gy[nye] - gy0)
+    for k in range(s.shape[0]):
+        x = s[k] + x0
+        yv = y[k] + y_mid
+        i = min(max(int((x - gx0) * fx), 0), nxe - 1)
+        while i > 0 and gx[i] > x:
+            i -= 1
+        while i < nxe - 1 and gx[i + 1] <= x:
+            i += 1
+        j = min(max(int((yv - gy0) * fy), 0), nye - 1)
+        while j > 0 and gy[j] > yv:
+            j -= 1
+        while j < nye - 1 and gy[j + 1] <= yv:
+            j += 1
+        hx = gx[i + 1] - gx[i]
+        hy = gy[j + 1] - gy[j]
+        a = min(max(2.0 * (x - gx[i]) / hx - 1.0, -1.0), 1.0)
+        b = min(max(2.0 * (yv - gy[j]) / hy - 1.0, -1.0), 1.0)
+        e = j * nxe + i
+        if vertical[k]:
+            # ACM terms 1, s, t, s^2, st, t^2, s^3, s^2 t, s t^2, t^3, s^3 t, s t^3 and (speed x) their d/dx
+            a2 = a * a
+            b2 = b * b
+            ab = a * b
+            t1, t2, t3, t4, t5 = a, b, a2, ab, b2
+            t6, t7, t8, t9, t10, t11 = a2 * a, a2 * b, a * b2, b2 * b, a2 * ab, ab * b2
+            sx = speed[k] * 2.0 / hx
+            d1, d3, d4, d6, d7, d8 = sx, 2 * a * sx, b * sx, 3 * a2 * sx, 2 * ab * sx, b2 * sx
+            d10, d11 = 3 * a2 * b * sx, b2 * b * sx
+            for p in range(m):
+                out[k, p] = (coef[e, 0, p] + t1 * coef[e, 1, p] + t2 * coef[e, 2, p] + t3 * coef[e, 3, p]
+                             + t4 * coef[e, 4, p] + t5 * coef[e, 5, p] + t6 * coef[e, 6, p] + t7 * coef[e, 7, p]
+                             + t8 * coef[e, 8, p] + t9 * coef[e, 9, p] + t10 * coef[e, 10, p] + t11 * coef[e, 11, p])
+                out_v[k, p] = (d1 * coef[e, 1, p] + d3 * coef[e, 3, p] + d4 * coef[e, 4, p] + d6 * coef[e, 6, p]
+                               + d7 * coef[e, 7, p] + d8 * coef[e, 8, p] + d10 * coef[e, 10, p] + d11 * coef[e, 11, p])
+        else:
+            w0 = 0.25 * (1 - a) * (1 - b)
+            w1 = 0.25 * (1 + a) * (1 - b)
+            w2 = 0.25 * (1 + a) * (1 + b)
+            w3 = 0.25 * (1 - a) * (1 + b)
+            n0, n1, n2, n3 = enodes[e, 0], enodes[e, 1], enodes[e, 2], enodes[e, 3]
+            for p in range(m):
+                out[k, p] = w0 * lateral[n0, p] + w1 * lateral[n1, p] + w2 * lateral[n2, p] + w3 * lateral[n3, p]
+                out_v[k, p] = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -313,9 +317,7 @@ def deck_shapes(s, y, vertical, speed, Xd, Xdi):
     m = coef.shape[2]
     phi = np.zeros((p, m))
     phiv = np.zeros((p, m))
-    for k in range(p):
-        _shape_row(s[k], y[k], vertical[k], speed[k], gx, gy, coef, enodes, lateral, Xd[P_X0], Xd[P_YMID],
-                   phi[k], phiv[k])
+    _shape_rows(s, y, vertical, speed, gx, gy, coef, enodes, lateral, Xd[P_X0], Xd[P_YMID], phi, phiv)
     return phi[:, :Xdi[0]].copy(), phiv[:, :Xdi[0]].copy()
 
 
@@ -424,10 +426,17 @@ def coupled_step(s_front, y, speed, vtype, q_io, qd_io, qdd_io, u, v, acc, Xd, X
     # each sum still taken over the modes in order (the rounding of a plain dot product).
     PHI = np.empty((n_on, m))
     PHIV = np.empty((n_on, m))
+    s_on = np.empty(n_on)
+    y_on = np.empty(n_on)
+    v_on = np.empty(n_on, np.bool_)
+    sp_on = np.empty(n_on)
     for k in range(n_on):
         i, j = pv[k], pc[k]
-        _shape_row(sc[i, j], yc[i, j], T_i[vtype[i], I_VERT, j] != 0, speed[i], gx, gy, coef, enodes, lateral,
-                   x0, y_mid, PHI[k], PHIV[k])
+        s_on[k] = sc[i, j]
+        y_on[k] = yc[i, j]
+        v_on[k] = T_i[vtype[i], I_VERT, j] != 0
+        sp_on[k] = speed[i]
+    _shape_rows(s_on, y_on, v_on, sp_on, gx, gy, coef, enodes, lateral, x0, y_mid, PHI, PHIV)
     a_k = np.empty(n_on)
     c_k = np.empty(n_on)
     for k in range(n_on):
