@@ -5,7 +5,9 @@ Runs ``scenarios/prototype.toml`` (30 modes, 1824-node deck, 33 veh/km/lane on t
 traffic and once with the cellular automaton, through :func:`cosim.simulation.run_simulation`
 (recorders included), and prints for each run:
 
-* wall time, real-time factor (simulated seconds per wall second);
+* wall time and real-time factor (simulated seconds per wall second), end to end: from the
+  call of ``run_simulation`` (modes loaded, SUMO started, 120 s traffic warm-up) to the closed
+  results file;
 * microseconds per structural step split into traffic / contact / solve / recorders
   (the ``us_per_step_*`` attributes ``run_simulation`` writes in the results file root):
   traffic = stepping the source, its frame at the first step of each block and the fleet sync;
@@ -17,10 +19,15 @@ traffic and once with the cellular automaton, through :func:`cosim.simulation.ru
   with the duration.
 
 Usage: python benchmarks/bench_cosim.py [--seconds 300] [--backend numba|numpy] [--only sumo|ca]
+[--deck on|off|both]
 
-Results go to a temporary folder.  ``COSIM_CACHE_DIR`` is left as it is (unset: the modal
-solve cached under ``~/.cache/cosim/modes`` is reused).  The last line is
-``realtime_factor=<simulated seconds per wall second>`` of the SUMO run.
+``--deck off`` stores the outputs of issue 6 (modal coordinates, selected nodes, points and
+elements, contact forces, traffic); ``on`` adds the deck-wide envelopes, EMTL and fatigue of
+issue 7; ``both`` (default) runs each.  Results go to a temporary folder.  ``COSIM_CACHE_DIR``
+is left as it is (unset: the modal solve cached under ``~/.cache/cosim/modes`` is reused); the
+first run after installing also compiles the numba kernels (about 20 s, once).  The last lines
+are ``realtime_factor_all_outputs=`` (SUMO, deck on) and ``realtime_factor=<simulated seconds
+per wall second>`` of the SUMO run with the issue-6 outputs (the target figure, >= 20).
 """
 
 from __future__ import annotations
@@ -93,8 +100,10 @@ def bench(source: str, seconds: float, out_dir: Path, deck: bool = True) -> dict
     wall = t1 - t0
     loop_us = sum(us.values())
     label = "all outputs (deck envelopes, EMTL, fatigue)" if deck else "selected histories only (output.deck = false)"
+    rt = seconds / wall
     print(f"{source}, {label}: {seconds:g} s simulated ({n_steps} steps of {sc.run.dt:g} s, warm-up {sc.run.warmup:g} s), "
-          f"wall {wall:.1f} s, real-time factor {float(a['realtime_factor']):.2f}")
+          f"wall {wall:.1f} s, real-time factor {rt:.2f} end to end "
+          f"({float(a['realtime_factor']):.2f} as the run reports it, before the file is closed)")
     print(f"  per step [us]: traffic {us['traffic']:.1f}, contact {us['contact']:.1f}, solve {us['solve']:.1f}, "
           f"recorders {us['recorders']:.1f}; loop total {loop_us:.1f} "
           f"(= real-time factor {sc.run.dt / (loop_us * 1e-6):.1f} for the loop alone)")
@@ -105,7 +114,7 @@ def bench(source: str, seconds: float, out_dir: Path, deck: bool = True) -> dict
     end = mem.samples[-1][1]
     print(f"  memory [MiB]: at 1/3 of the run {third:.0f}, at the end {end:.0f} ({end - third:+.0f}), "
           f"peak of the process {peak:.0f}")
-    return {"realtime_factor": float(a["realtime_factor"]), "wall": wall, **us}
+    return {"realtime_factor": rt, "wall": wall, **us}
 
 
 def main() -> None:
@@ -132,12 +141,12 @@ def main() -> None:
                         res[(source, deck)] = bench(source, args.seconds, Path(tmp), deck)
                     except Exception as exc:  # report and go on with the other source
                         print(f"{source}: FAILED: {type(exc).__name__}: {exc}")
-    if ("sumo", False) in res:
-        print(f"realtime_factor_selected_outputs={res[('sumo', False)]['realtime_factor']:.3f}")
     if ("sumo", True) in res:
-        print(f"realtime_factor={res[('sumo', True)]['realtime_factor']:.3f}")
-    elif ("sumo", False) in res:
+        print(f"realtime_factor_all_outputs={res[('sumo', True)]['realtime_factor']:.3f}")
+    if ("sumo", False) in res:  # the issue-6 outputs: the target figure
         print(f"realtime_factor={res[('sumo', False)]['realtime_factor']:.3f}")
+    elif ("sumo", True) in res:
+        print(f"realtime_factor={res[('sumo', True)]['realtime_factor']:.3f}")
 
 
 if __name__ == "__main__":

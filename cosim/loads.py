@@ -767,6 +767,32 @@ class EMTLAccumulator:
         x, y, P = wheel_loads(result, self._x0, self._y_mid)
         return self.add(x, y, P, t)
 
+    def add_block(self, res, times: np.ndarray) -> np.ndarray:
+        """:meth:`add_step` for every step of a :class:`cosim.integrator.BlockResult`.
+
+        Parameters
+        ----------
+        res
+            The block (its ``deck_s``, ``deck_y``, ``deck_force`` and ``offsets``).
+        times
+            (nb,) time of each step [s].
+
+        Returns
+        -------
+        (nb, n_sel) EMTL of the selected nodes after each step [N], negative downward.
+        """
+        nb = len(times)
+        out = np.empty((nb, len(self.selected)))
+        x = np.asarray(res.deck_s, dtype=float) + self._x0  # as wheel_loads(), for all steps at once
+        y = np.asarray(res.deck_y, dtype=float) + self._y_mid
+        P = np.asarray(res.deck_force, dtype=float)
+        offs = np.asarray(res.offsets).tolist()
+        for b in range(nb):
+            i0, i1 = offs[b], offs[b + 1]
+            self.add(x[i0:i1], y[i0:i1], P[i0:i1], float(times[b]))
+            out[b] = self.loads[self.selected]
+        return out
+
     @property
     def selected_loads(self) -> np.ndarray:
         """EMTL of the selected nodes at the last step (n_sel,) [N]."""

@@ -392,9 +392,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
                 envelope.add_block(times, res.q)
                 loads = np.empty((kb - k + 2, len(nodes)))  # EMTL of the selected nodes; row 0: the step before
                 loads[0] = emtl_prev
-                for b in range(kb - k + 1):
-                    emtl.add_step(res.step(b), t=float(times[b]))
-                    loads[b + 1] = emtl.selected_loads
+                loads[1:] = emtl.add_block(res, times)
                 js, ks, al = due
                 if len(js):
                     r = ks - k

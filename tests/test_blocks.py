@@ -210,3 +210,36 @@ def test_ca_kinematics_fn_equals_the_frames() -> None:
         for t in ca.time - 1.0 + np.array([0.002, 0.25, 0.5, 0.998, 1.0]):
             f = ca.frame_at(t)
             assert np.array_equal(fn(t), np.stack([f.s[rows], f.y[rows], f.speed[rows]]))
+
+
+def test_deck_envelope_equals_the_brute_force_envelope(small) -> None:
+    """Envelopes of every node and element (float32 block products) filled by single steps and blocks
+    against float64 fields at every step: values to float32 round-off, times where the extreme is clear."""
+    import cosim.recorders as recorders
+
+    env = recorders.DeckEnvelope(small, block=128)
+    rng = np.random.default_rng(8)
+    n = 700
+    t = 0.002 * np.arange(n)
+    Q = np.cumsum(rng.normal(0.0, 1e-4, (n, small.n_modes)), axis=0)  # smooth-ish modal histories
+    k = 0
+    while k < n:  # single steps and blocks of various sizes, across the buffer's flushes
+        nb = int(rng.integers(1, 90))
+        if nb == 1:
+            env.add(t[k], Q[k])
+        else:
+            env.add_block(t[k:k + nb], Q[k:k + nb])
+        k += nb
+    env.flush()
+    shapes = np.asarray(small.shapes)
+    A = np.vstack([shapes[:, [2, 1, 3], :].reshape(-1, small.n_modes), np.asarray(small.stress).reshape(-1, small.n_modes)])
+    Y = A @ Q.T  # (R, n) float64
+    scale = np.abs(Y).max(axis=1) + 1e-300
+    assert np.all(np.abs(env.vmin - Y.min(axis=1)) <= 2e-6 * scale)
+    assert np.all(np.abs(env.vmax - Y.max(axis=1)) <= 2e-6 * scale)
+    srt = np.sort(Y, axis=1)
+    clear_min = (srt[:, 1] - srt[:, 0]) > 1e-5 * scale
+    clear_max = (srt[:, -1] - srt[:, -2]) > 1e-5 * scale
+    assert clear_min.mean() > 0.5 and clear_max.mean() > 0.5
+    assert np.array_equal(env.tmin[clear_min], t[Y.argmin(axis=1)][clear_min])
+    assert np.array_equal(env.tmax[clear_max], t[Y.argmax(axis=1)][clear_max])
