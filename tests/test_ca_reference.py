@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from ca_reference import CAError, CAModel, CAParams, VehicleType, largest_remainder
@@ -94,12 +94,20 @@ def test_nasch_vmax5_p05_maximum():
     fill=st.floats(0.05, 0.95),
 )
 def test_conservation_10000_steps(seed, lanes, fill):
-    """10 000 steps, mixed fleet, p_change = 1: no overlap ever, count per type constant."""
+    """10 000 steps, mixed fleet, p_change = 1: no overlap ever, count per type constant.
+
+    ``fill`` is the share of cells covered at the mean vehicle length; near full, a lane's random
+    mix can be longer than the ring, and the model refuses it (CAError): such draws are not the
+    property's inputs (``assume``)."""
     L = 60
     par = CAParams(cells=L, lanes=lanes, types=MIXED, p_change=1.0)
     model = CAModel(par, seed)
     lbar = float((SHARES * [1, 2, 3]).sum())
-    model.init_random(density=fill / lbar, shares=SHARES)
+    try:
+        model.init_random(density=fill / lbar, shares=SHARES)
+    except CAError as exc:
+        assert "do not fit" in str(exc)
+        assume(False)
     counts0 = np.bincount(model.by_ident()["typ"], minlength=3)
     for block in range(10):
         model.run(1000, check=True, record=False)  # check(): occupancy <= 1 and counts after every step
