@@ -302,23 +302,89 @@ SUMO = CA.replace('source = "ca"', 'source = "sumo"').replace("step = 1.0", "ste
 @pytest.mark.parametrize("boundary", ['boundary = "periodic"\ndensity = 30.0',
                                       'boundary = "open"\nflow = 1200.0'], ids=["ring", "open"])
 def test_sumo_resumed_equals_uninterrupted(tmp_path, monkeypatch, boundary) -> None:
-    """SUMO's saved state (its vehicles, insertion backlog and random generators, 17 digits) gives the
-    uninterrupted run's results bit for bit, on the ring and on the open road with flows; a SUMO run with
-    checkpoints equals one without (the save-state options change nothing)."""
+    """SUMO replayed from its start to the checkpoint gives the uninterrupted run's results bit for bit, on
+    the ring and on the open road with flows, with checkpoints at 3.3 s and 6.6 s: off the whole second, where
+    SUMO's own saved state (its Krauss drivers' held dawdling acceleration to six digits) did not; a SUMO run
+    with checkpoints equals one without, and no SUMO state file is written."""
     text = SUMO.replace("density = 30.0\n", "").replace("{boundary}", boundary)
-    sc, ref, _ = _scenario(tmp_path, text, "ref", every=4.0, duration=12.0)
+    sc, ref, _ = _scenario(tmp_path, text, "ref", every=3.3, duration=12.0)
     _run(sc, ref)
     sc0, none, _ = _scenario(tmp_path, text, "none", every=0.0, duration=12.0)
     _run(sc0, none)
     assert differences(ref, none, ignore={"scenario"}) == []
     out = tmp_path / "int.h5"
-    _interrupted(sc, out, after=2, monkeypatch=monkeypatch)
-    assert len(ckp.sumo_state_files(ckp.checkpoint_path(out))) == 1  # the earlier SUMO state was removed
+    assert _interrupted(sc, out, after=2, monkeypatch=monkeypatch) == 3300
+    assert not ckp.sumo_state_files(ckp.checkpoint_path(out))
     _run(sc, out, resume=True)
     assert differences(ref, out) == []
-    assert not ckp.sumo_state_files(ckp.checkpoint_path(out))
     with Results(ref) as r:
         assert int(r.attrs["vehicles_entered"]) > 0
+
+
+SITE = """
+[run]
+duration = 12.0
+warmup = 40.0
+dt = 0.002
+seed = 2
+checkpoint_every = {every}
+output = "{out}"
+[bridge]
+model = "beam"
+spans = [25.0]
+n_modes = 4
+[road]
+roughness = "good"
+approach_length = 75.0
+[traffic]
+source = "site"
+lanes = 3
+speed_limit = 22.22
+[traffic.site]
+counts = "{site}/counts.csv"
+speeds = "{site}/speeds.csv"
+wim = "{site}/wim.csv"
+trucks = "bootstrap"
+start = "10:08:10"
+[output]
+figures = false
+flush_interval = 0.2
+"""
+
+
+@pytest.mark.e2e
+@pytest.mark.sumo
+def test_site_resumed_equals_uninterrupted(tmp_path, monkeypatch) -> None:
+    """A coupled site run (the example site at 10:08, WIM-record trucks, induction loops) interrupted after
+    its second checkpoint and resumed equals the uninterrupted run in every dataset (the fit, the detections
+    and the WIM tables included) and attribute."""
+    text = SITE.replace("{site}", (ROOT / "scenarios" / "site").as_posix())
+    sc, ref, _ = _scenario(tmp_path, text, "ref", every=3.3)
+    _run(sc, ref)
+    out = tmp_path / "int.h5"
+    assert _interrupted(sc, out, after=2, monkeypatch=monkeypatch) == 3300
+    _run(sc, out, resume=True)
+    assert differences(ref, out) == []
+    with h5py.File(ref, "r") as f:
+        assert int(f.attrs["vehicles_entered"]) > 0
+        assert len(f["traffic/detections"]) > 0 and len(f["traffic/fit"]) > 0
+
+
+@pytest.mark.sumo
+def test_a_sumo_replay_that_does_not_reproduce_the_checkpoint_is_refused(tmp_path, monkeypatch) -> None:
+    """A checkpoint whose saved SUMO frame the replay does not reproduce (here: one speed changed by one
+    unit in the last place, as another SUMO version could) is refused with a clear error, not resumed."""
+    text = SUMO.replace("density = 30.0\n", "").replace("{boundary}", 'boundary = "periodic"\ndensity = 30.0')
+    sc, out, _ = _scenario(tmp_path, text, "int", every=2.0, duration=6.0)
+    _interrupted(sc, out, after=1, monkeypatch=monkeypatch)
+    path = ckp.checkpoint_path(out)
+    with np.load(path, allow_pickle=False) as z:
+        data = {n: z[n] for n in z.files}
+    key = next(n for n in data if n.endswith("source/cur/speed"))
+    data[key] = np.nextafter(data[key], np.inf)
+    np.savez(path, **data)
+    with pytest.raises(ResumeError, match="does not reproduce the checkpoint"):
+        _run(sc, out, resume=True)
 
 
 def test_a_study_run_killed_after_a_checkpoint_is_resumed_by_its_worker(tmp_path, monkeypatch) -> None:

@@ -35,10 +35,17 @@ dataset is then replaced by the first checkpointed rows of the source file, ever
 and the loop continues from step ``k + 1``.  The finished file equals the uninterrupted run's, dataset
 by dataset and attribute by attribute, except the timing attributes (tests/test_resume.py).
 
-SUMO: the SUMO source saves the simulation with ``simulation.saveState`` (with
-``--save-state.rng`` and ``--save-state.precision 17``) next to the checkpoint
-(``NAME.checkpoint.sumo.K.xml``, K its traffic step) and restarts from it with ``--load-state FILE
---begin T``, subscribing its vehicles again (:meth:`cosim.traffic.sumo.SumoTraffic.set_state`).
+SUMO: SUMO's own saved state (``simulation.saveState``) does not restore every driver variable to the
+bit: SUMO 1.28 writes the acceleration a Krauss driver holds over ``sigmaStep`` (``traffic.sumo.sigma_step``,
+default 1 s) with six significant digits whatever ``--save-state.precision`` says
+(``MSCFModel_Krauss::VehicleVariables::saveState`` formats it with a default ``std::ostringstream``), so a
+run resumed from it drove on with speeds off by about 1e-7 m/s from the first step after the checkpoint
+(measured; it was exact only where the checkpoint fell on a whole second).  The SUMO source therefore
+saves only its bookkeeping and last frames, and on resume replays SUMO from its start (the same network,
+demand and seed; the loop only reads from SUMO) to the checkpoint's traffic step, then checks that the
+replayed frame equals the saved one to the bit (:meth:`cosim.traffic.sumo.SumoTraffic.set_state`; a
+mismatch, e.g. another SUMO version, refuses the resume).  The replay costs SUMO's own time, about 4-20 s
+per simulated hour on the prototype's paths.  Site traffic (a SUMO source) is resumed the same way.
 """
 
 from __future__ import annotations
@@ -77,7 +84,7 @@ def checkpoint_path(results: Path) -> Path:
 def remove_checkpoint(results: Path) -> None:
     """Remove the checkpoint of a results file (and the SUMO state file next to it), if any."""
     ck = checkpoint_path(results)
-    for f in [ck, *sumo_state_files(ck)]:
+    for f in [ck, *sumo_state_files(ck)]:  # SUMO state files: left by checkpoints of earlier versions
         if f.exists():
             f.unlink()
 
@@ -120,13 +127,10 @@ def run_state(run: Any, bound: Any) -> _state.State:
     return st
 
 
-def restore_run(run: Any, st: _state.State, folder: Path | None = None) -> tuple[float, float]:
+def restore_run(run: Any, st: _state.State) -> tuple[float, float]:
     """Put a run (after its setup) into the state :func:`run_state` saved; returns the divergence bound's
-    ``(e0, w_max)``.  ``folder``: where the checkpoint is (SUMO's state file is next to it)."""
-    src = _state.part("source", st)
-    if folder is not None and "state_file" in src:
-        src["state_dir"] = str(folder)
-    run.source.set_state(src)
+    ``(e0, w_max)``."""
+    run.source.set_state(_state.part("source", st))
     run.fleet.set_state(_state.part("fleet", st))
     run.traffic.set_state(_state.part("traffic", st))
     run.response.set_state(_state.part("response", st))
@@ -241,20 +245,11 @@ class Checkpointer:
         """A checkpoint is due after a block ending at step ``kb``."""
         return kb >= self.next
 
-    def write(self, run: Any, kb: int, bound: Any, extra: Callable[[Path], None] | None = None) -> None:
-        """Flush the results file, then write the checkpoint of the state after step ``kb``.
-
-        ``extra(path)`` saves what the source keeps outside the state (SUMO's own state file) first.
-        """
+    def write(self, run: Any, kb: int, bound: Any) -> None:
+        """Flush the results file, then write the checkpoint of the state after step ``kb``."""
         run.writer.flush()
-        if extra is not None:
-            extra(self.path)
         state = run_state(run, bound)
         write_checkpoint(self.path, kb, kb * self.dt, self.digest, run.writer.rows(), state)
-        keep = state.get("source/state_file")
-        for f in sumo_state_files(self.path):  # SUMO states of earlier checkpoints
-            if f.name != keep:
-                f.unlink()
         self.written += 1
         while self.next <= kb:
             self.next += self.every_steps

@@ -258,7 +258,7 @@ def _checkpointer(run: CoupledRun):
     every = run.scenario.run.checkpoint_every
     if not every > 0:
         return None
-    if not hasattr(run.source, "get_state") or run.scenario.traffic.source == "site":
+    if not hasattr(run.source, "get_state"):
         log.warning("traffic source %r cannot be checkpointed: this run writes no checkpoints",
                     run.scenario.traffic.source)
         return None
@@ -273,7 +273,7 @@ def _resumed(run: CoupledRun, resume: Any) -> CoupledRun:
 
     cp = resume.checkpoint
     run.writer.load_rows(resume.source, cp.rows)
-    e0, w_max = ckp.restore_run(run, cp.state, resume.path.parent)
+    e0, w_max = ckp.restore_run(run, cp.state)
     log.info("resuming %s from step %d (t = %.3f s of %.3f s) of %s", run.scenario.run.name, cp.step, cp.time,
              run.scenario.run.duration, resume.path)
     return dataclasses.replace(run, resumed=(cp.step, e0, w_max))
@@ -339,7 +339,6 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
         k = run.resumed[0] + 1
         bound.e0, bound.w_max = run.resumed[1], run.resumed[2]
     ck = run.checkpointer
-    save_extra = getattr(source, "save_state", None)
     bar = tqdm(total=clock.n_steps, initial=k - 1, desc="cosim", unit="step", disable=not progress, leave=False,
                mininterval=0.5)
     while k <= clock.n_steps:
@@ -376,7 +375,7 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
         _check_divergence(integ, res, k, kb, dt, bound)
         run.writer.tick()
         if ck is not None and kb < clock.n_steps and ck.due(kb):  # after a flush: its rows are on disk
-            ck.write(run, kb, bound, save_extra)
+            ck.write(run, kb, bound)
         c4 = time.perf_counter()
         timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
         bar.update(kb - k + 1)

@@ -27,6 +27,10 @@ safe gap of the follower (33 veh/km/lane: no lane change in 20 minutes).  ``lcSp
 Detectors (``detectors=True``, site traffic): one induction loop per lane at the bridge entrance
 (:func:`sumo_net.demand.detector_file`); :meth:`SumoTraffic.detections` lists every crossing.
 
+Checkpoints (``run.checkpoint_every``): :meth:`SumoTraffic.get_state` saves the bookkeeping and the
+last frames, not SUMO's own state; :meth:`SumoTraffic.set_state` replays SUMO from its start to the
+checkpoint's step and checks the replay against the saved frame (:mod:`cosim.pipeline.checkpoint`).
+
 libsumo holds one simulation per process.  Starting a second
 :class:`SumoTraffic` while one is running raises :class:`~cosim.errors.TrafficError`.
 """
@@ -41,10 +45,11 @@ import numpy as np
 
 from cosim.core import seeds
 from cosim.core import state as _state
-from cosim.core.errors import TrafficError
+from cosim.core.errors import ResumeError, TrafficError
 from cosim.road.path import RoadPath
 from cosim.scenario.model import Scenario, SumoConfig
 from cosim.traffic.base import (
+    FRAME_FIELDS,
     Incidents,
     KinematicsFn,
     TrafficFrame,
@@ -233,8 +238,6 @@ class SumoTraffic:
             cmd += ["--lanechange.duration", f"{tc.sumo.lane_change_duration:.6g}"]
         if self.detectors:
             cmd += ["-a", str(detector_file(self.spec, self.cache_dir))]
-        if self.scenario.run.checkpoint_every > 0:  # saveState keeps the random generators and full precision
-            cmd += ["--save-state.rng", "true", "--save-state.precision", "17"]
         cmd += list(tc.sumo.extra_args)
         return cmd
 
@@ -489,25 +492,13 @@ class SumoTraffic:
         """``None``: every SUMO vehicle has the library model of its class."""
 
     # -- checkpoint ---------------------------------------------------------
-    def save_state(self, checkpoint: Path) -> None:
-        """Save SUMO's own state (``simulation.saveState``, with its random generators and 17 digits: the
-        options :meth:`command` sets when checkpoints are on) into ``NAME.checkpoint.sumo.K.xml`` next to the
-        checkpoint ``NAME.checkpoint.npz`` (K: this step), written under a temporary name and renamed; the
-        state files of earlier steps are removed by :meth:`get_state`'s caller once the checkpoint refers
-        to the new one."""
-        import libsumo
-
-        checkpoint = Path(checkpoint)
-        final = checkpoint.with_name(f"{checkpoint.name.removesuffix('.npz')}.sumo.{self._k}.xml")
-        tmp = final.with_name(final.name + ".tmp.xml")
-        libsumo.simulation.saveState(str(tmp))
-        tmp.replace(final)
-        self._saved = final
-
     def get_state(self) -> dict:
-        """Plain-data state: the numbering of SUMO's vehicles and what is known of them (JSON), the
-        detections, the step count, the last two frames, the incident counts, and the name of the state
-        file :meth:`save_state` wrote just before (SUMO's vehicles, routes and random generators)."""
+        """Plain-data state: the traffic step, SUMO's clock, the numbering of SUMO's vehicles and what is
+        known of them (JSON), the detections, the last two frames and the incident counts.
+
+        SUMO's own state is not saved: :meth:`set_state` replays SUMO from its start to this step instead
+        (module docstring of :mod:`cosim.pipeline.checkpoint`: SUMO's state file does not restore every
+        driver variable to the bit)."""
         import libsumo
 
         out = {"k": self._k, "ids": json.dumps(self._ids), "veh_len": self._veh_len.copy(),
@@ -515,38 +506,42 @@ class SumoTraffic:
                "on_loop": json.dumps({k: sorted(v) for k, v in self._on_loop.items()}),
                "info": json.dumps([[k, *v] for k, v in self._info.items()]), "teleports": int(self.teleports),
                "collisions": int(self.collisions), "n_placed": int(self.n_placed),
-               "sumo_time": float(libsumo.simulation.getTime()),
-               "state_file": getattr(self, "_saved", Path("")).name}
+               "sumo_time": float(libsumo.simulation.getTime())}
         out.update(_state.nest("prev", frame_state(self._prev)))
         out.update(_state.nest("cur", frame_state(self._cur)))
         return out
 
-    def set_state(self, state: dict, folder: Path | None = None) -> None:
-        """Restart SUMO from the saved state file (``--load-state FILE --begin T``; ``folder``: where it is,
-        default the checkpoint's folder set by the caller in ``state_dir``), subscribe its vehicles again and
-        restore :meth:`get_state`."""
-        global _ACTIVE
+    def set_state(self, state: dict) -> None:
+        """Replay SUMO (started by :meth:`reset` and warmed up as in the interrupted run) to the traffic
+        step of :meth:`get_state`, check that the replay reproduces the saved traffic, and restore it.
+
+        SUMO is deterministic for a given network, demand, seed and version, and the coupled loop only
+        reads from it, so stepping it from the setup's step to the checkpoint's gives the interrupted
+        run's simulation bit for bit (about 0.1-0.5 ms per traffic step: 4-20 s per simulated hour).
+
+        Raises
+        ------
+        ResumeError
+            The checkpoint is older than the setup's traffic step, or the replayed traffic differs from
+            the saved one (another SUMO version, changed route files): the resume is refused.
+        """
         import libsumo
 
-        folder = Path(folder if folder is not None else state.get("state_dir", "."))
-        file = folder / str(state["state_file"])
-        if not file.is_file():
-            raise TrafficError(f"SUMO state file {file} of the checkpoint is missing")
-        self.close()
-        cmd = self.command()
-        i = cmd.index("--begin")
-        cmd[i + 1] = repr(float(state["sumo_time"]))
-        try:
-            libsumo.start([binary("sumo")] + cmd + ["--load-state", str(file)])
-        except Exception as exc:
-            raise TrafficError(f"SUMO failed to start from {file}: {exc}") from exc
-        _ACTIVE = self
-        self._running = True
-        variables = [libsumo.VAR_ROAD_ID, libsumo.VAR_LANEPOSITION, libsumo.VAR_LANE_INDEX,
-                     libsumo.VAR_LANEPOSITION_LAT, libsumo.VAR_SPEED, libsumo.VAR_ACCELERATION]
-        for vid in libsumo.vehicle.getIDList():
-            libsumo.vehicle.subscribe(vid, variables)
-        self._k = int(state["k"])
+        if not self._running:
+            raise TrafficError("SumoTraffic.set_state() before reset()")
+        target = int(state["k"])
+        if target < self._k:
+            raise ResumeError(f"the checkpoint's traffic step {target} is before the setup's ({self._k})")
+        if target > self._k:
+            log.info("resume: replaying SUMO from traffic step %d to %d", self._k, target)
+        self.warm_up(target - self._k)
+        saved = frame_of_state(_state.part("cur", state))
+        same = (abs(float(libsumo.simulation.getTime()) - float(state["sumo_time"])) < 1e-9
+                and self._ids == dict(json.loads(state["ids"])) and _same_frame(self._cur, saved))
+        if not same:
+            raise ResumeError(f"SUMO's replay to traffic step {target} (time {float(state['sumo_time']):.1f} s) "
+                              "does not reproduce the checkpoint's traffic (another SUMO version or changed "
+                              "route files?): start the run again without --resume")
         self._ids = dict(json.loads(state["ids"]))
         self._veh_len = np.asarray(state["veh_len"]).copy()
         self._det = [tuple(d) for d in json.loads(state["det"])]
@@ -556,5 +551,12 @@ class SumoTraffic:
         self.teleports, self.collisions = int(state["teleports"]), int(state["collisions"])
         self.n_placed = int(state["n_placed"])
         self._prev = frame_of_state(_state.part("prev", state))
-        self._cur = frame_of_state(_state.part("cur", state))
+        self._cur = saved
         self._interp = None
+
+
+def _same_frame(a: TrafficFrame | None, b: TrafficFrame | None) -> bool:
+    """Two frames hold the same vehicles with the same values, to the bit."""
+    if a is None or b is None:
+        return a is b
+    return a.time == b.time and all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FRAME_FIELDS)
