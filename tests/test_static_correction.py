@@ -147,6 +147,8 @@ def test_parked_truck_through_cosim_run_equals_static_solve(plate_model, tmp_pat
         stress = f["elements/stress"][...]
         env = {k: f[f"envelopes/{k}"][...] for k in ("stress_min", "stress_max", "displacement_min",
                                                        "displacement_max")}
+        ext = {k: f[k][...] for k in ("elements/stress_min", "elements/stress_max", "nodes/displacement_min",
+                                      "nodes/displacement_max")}
     vm = vehicle_model("heavy_truck")  # `position` is the front axle's (the bumper is min(wheel_x) ahead)
     x, y, _ = truck_wheels(10.5 + float(np.min(vm.wheel_x)), 0.3, mesh)  # lane 0 of 1: on the centreline
     ref = rmod.static_deck_response(st, x, y, force, solver)
@@ -158,6 +160,12 @@ def test_parked_truck_through_cosim_run_equals_static_solve(plate_model, tmp_pat
     for name in ("stress_min", "stress_max"):  # float32 fields
         assert rel_err(env[name], ref_s) < 2e-6
     assert rel_err(env["displacement_min"][:, 0], ref_d[:, 0]) < 2e-6
+    # the exact extremes over every step of the selected outputs (float64: modes + full residual; the parked
+    # truck loads the deck from the first step on)
+    for name in ("elements/stress_min", "elements/stress_max"):
+        assert rel_err(ext[name], ref_s) < 1e-8
+    for name in ("nodes/displacement_min", "nodes/displacement_max"):
+        assert rel_err(ext[name][:, 0], ref_d[:, 0]) < 1e-8
 
 
 def test_correction_off_and_modal_file(plate_model, tmp_path) -> None:
@@ -233,6 +241,76 @@ def test_plate_patch_load_navier_with_10_modes() -> None:
     err_modal = np.abs(modal - ref) / np.abs(ref)
     assert np.all(err < 0.02), (err, corrected, ref)
     assert err_modal[1] > 0.15 and err_modal[2] > 0.15, err_modal  # 10 modes alone: stresses far off
+
+
+def test_exact_extremes_of_every_step(plate_model, tmp_path) -> None:
+    """The extremes of the selected nodes and elements are taken over every structural step, exactly (modes
+    plus the full residual, no cut-off): with the output rate at every step (1 / dt) they equal the extremes
+    of the stored histories and their times; at a tenth of that rate the same run gives the same extremes to
+    the bit, which the sampled histories underestimate; the report's Table 4.1 takes them."""
+    from cosim.io.reader import Results
+    from cosim.io.summary import element_extremes, node_extremes
+    from cosim.pipeline.run import run_simulation
+
+    st, _, _ = plate_model
+    mesh = st.mesh
+    e = [int(i) + 1 for i in mesh.locate(np.array([6.0, 3.0, 6.0]), np.array([0.3, -0.4, 2.4]))[0]]
+    truck = '[{ model = "heavy_truck", speed = 12.0, lane = 0, position = -2.0, offset = 0.3 }]'
+    got = {}
+    for rate in (500.0, 50.0):
+        sc = _plate_scenario(30, {}, truck, run={"duration": "2.4"},
+                             road={"roughness": '"poor"'},
+                             output={"rate": str(rate), "nodes": "[60, 77, 96]", "elements": str(e)})
+        out = run_simulation(sc, tmp_path / f"r{int(rate)}.h5", progress=False, figures=False, report=False)
+        with h5py.File(out) as f:
+            got[rate] = {k: f[k][...] for k in ("time", "elements/stress", "nodes/displacement", "elements/stress_max",
+                                                "elements/stress_min", "elements/stress_max_time",
+                                                "nodes/displacement_max", "nodes/displacement_min")}
+            assert bool(f["bridge"].attrs["static_correction"])
+        if rate == 50.0:
+            with Results(out) as r:
+                rows = element_extremes(r)
+                assert rows[0]["source"] == "every step" and node_extremes(r)[0]["source"] == "every step"
+                k = 0
+                assert rows[1]["sigma_xx"] == max(abs(got[rate]["elements/stress_max"][0, 1, 0]),
+                                                  abs(got[rate]["elements/stress_min"][0, 1, 0]))
+    a, b = got[500.0], got[50.0]
+    h = a["elements/stress"]
+    assert len(a["time"]) == 1201  # every step of 2.4 s, and t = 0
+    np.testing.assert_allclose(a["elements/stress_max"], h.max(axis=0), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(a["elements/stress_min"], h.min(axis=0), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(a["elements/stress_max_time"], a["time"][h.argmax(axis=0)], atol=1e-12)
+    np.testing.assert_allclose(a["nodes/displacement_max"], a["nodes/displacement"].max(axis=0), rtol=1e-12,
+                               atol=1e-15)
+    for k in ("elements/stress_max", "elements/stress_min", "nodes/displacement_max", "nodes/displacement_min"):
+        assert np.array_equal(a[k], b[k]), k  # the output rate does not change them
+    sampled = b["elements/stress"].max(axis=0)
+    assert np.all(sampled <= b["elements/stress_max"] + 1e-9)
+    assert np.max(b["elements/stress_max"] - sampled) > 1e-3 * np.max(np.abs(b["elements/stress_max"]))
+
+
+def test_adding_selected_elements_changes_nothing_else(plate_model, tmp_path) -> None:
+    """A rerun with more elements in ``output.elements`` (to get their exact histories and extremes) is the
+    same run: the modal coordinates, tyre forces, deck envelopes, fatigue and the first element's history
+    and extremes are equal to the bit (the correction is one-way: outputs never feed back)."""
+    from cosim.pipeline.run import run_simulation
+
+    st, _, _ = plate_model
+    e = [int(i) + 1 for i in st.mesh.locate(np.array([6.0, 3.0, 9.0]), np.array([0.3, -0.4, 2.4]))[0]]
+    truck = '[{ model = "heavy_truck", speed = 12.0, lane = 0, position = -2.0, offset = 0.3 }]'
+    files = []
+    for elems in (e[:1], e):
+        sc = _plate_scenario(30, {}, truck, run={"duration": "1.5"}, road={"roughness": '"average"'},
+                             output={"rate": "100.0", "elements": str(elems)})
+        files.append(run_simulation(sc, tmp_path / f"e{len(elems)}.h5", progress=False, figures=False,
+                                    report=False))
+    with h5py.File(files[0]) as a, h5py.File(files[1]) as b:
+        for k in ("modal/q", "vehicles/contact_force", "envelopes/stress_max", "envelopes/stress_min_time",
+                  "envelopes/displacement_min", "fatigue/damage_per_hour", "nodes/displacement"):
+            assert np.array_equal(a[k][...], b[k][...], equal_nan=True), k
+        for k in ("elements/stress", "elements/stress_max", "elements/stress_min_time"):
+            assert np.array_equal(a[k][...][..., :1, :, :] if k == "elements/stress" else a[k][...][:1],
+                                  b[k][...][..., :1, :, :] if k == "elements/stress" else b[k][...][:1]), k
 
 
 def test_plate_slow_moving_force_follows_the_static_influence_line(tmp_path) -> None:

@@ -417,6 +417,31 @@ ELEMENT_STRESS = Dataset("elements/stress", "Pa", ("nt", "e", "2", "3"), ("time"
                          "tau_xy), membrane plus bending",
                          attrs=(Attr("axes", "str", doc="meaning of the axes", value="time, " + _STRESS_AXES),),
                          clock="output")
+def _hist_disp(which: str, time: bool) -> Dataset:
+    return Dataset(f"nodes/displacement_{which}{'_time' if time else ''}", "s" if time else _DISP_UNITS,
+                   ("n", "3"), ("node", "component"), "f8",
+                   (f"time of the {which}imum" if time else f"{which}imum") + " displacement of the nodes with "
+                   "histories over every structural step (not only the output samples), exact: the modes plus, "
+                   "with the static correction, the full residual of the truncated modes (no cut-off); written "
+                   "at the end", attrs=(_COMPONENTS,), when="complete")
+
+
+def _hist_stress(which: str, time: bool) -> Dataset:
+    return Dataset(f"elements/stress_{which}{'_time' if time else ''}", "s" if time else "Pa",
+                   ("e", "2", "3"), ("element", "surface", "component"), "f8",
+                   (f"time of the {which}imum" if time else f"{which}imum") + " stress of the elements with "
+                   "histories over every structural step, exact as /nodes/displacement_min; written at the end",
+                   attrs=(Attr("axes", "str", doc="meaning of the axes", value=_STRESS_AXES),), when="complete")
+
+
+HIST_DISP_MIN, HIST_DISP_MAX = _hist_disp("min", False), _hist_disp("max", False)
+HIST_DISP_MIN_TIME, HIST_DISP_MAX_TIME = _hist_disp("min", True), _hist_disp("max", True)
+HIST_STRESS_MIN, HIST_STRESS_MAX = _hist_stress("min", False), _hist_stress("max", False)
+HIST_STRESS_MIN_TIME, HIST_STRESS_MAX_TIME = _hist_stress("min", True), _hist_stress("max", True)
+HISTORY_EXTREMES = (HIST_DISP_MIN, HIST_DISP_MAX, HIST_DISP_MIN_TIME, HIST_DISP_MAX_TIME,
+                    HIST_STRESS_MIN, HIST_STRESS_MAX, HIST_STRESS_MIN_TIME, HIST_STRESS_MAX_TIME)
+"""The exact per-step extremes of the selected nodes and elements (:class:`cosim.response.recorders.ResponseRecorder`)."""
+
 VEHICLE_IDS = Dataset("vehicles/ids", "-", ("v",), ("vehicle",), "i8",
                       "ids of the vehicles with tyre forces (every listed vehicle, else the first of each class)")
 CONTACT_FORCE = Dataset("vehicles/contact_force", "N", ("nt", "v", "w"), ("time", "vehicle", "wheel"), "f8",
@@ -567,7 +592,7 @@ SITE_WIM = _table("traffic/site_wim", "nwim", (
 DATASETS: tuple[Dataset, ...] = (
     FREQUENCIES, DAMPING, PARTICIPATION, MODE_KIND, NODE_IDS, NODE_XYZ, ELEMENT_IDS, ELEMENT_NODES, GRID_X, GRID_Y,
     TIME, MODAL_Q, HISTORY_NODE_IDS, NODE_DISPLACEMENT, POINT_XY, POINT_DISPLACEMENT, HISTORY_ELEMENT_IDS,
-    ELEMENT_STRESS, VEHICLE_IDS, CONTACT_FORCE,
+    ELEMENT_STRESS, *HISTORY_EXTREMES, VEHICLE_IDS, CONTACT_FORCE,
     WL_IDS, WL_TYPE, WL_STEPS, WL_STATIC, WL_DLC, WL_PEAK, WL_MIN, WL_AIR, WL_LIFTOFFS,
     WL_CLASSES, WL_CLASS_DLC, WL_CLASS_PEAK, WL_CLASS_AIR, WL_CLASS_LIFTOFFS, WL_CLASS_VEHICLES, EMTL_NODES,
     DISPLACEMENT_MIN, DISPLACEMENT_MAX, DISPLACEMENT_MIN_TIME, DISPLACEMENT_MAX_TIME,

@@ -35,34 +35,41 @@ SUMMARY_TRAFFIC_ATTRS = ("measured_mean_speed", "measured_density", "measured_fl
 def node_extremes(res: Results) -> list[dict[str, Any]]:
     """Extreme absolute displacements at the nodes with histories (report Table 4.1).
 
-    Uses the envelopes (every structural step) when present, else the stored histories.
+    Uses the exact extremes over every structural step (``/nodes/displacement_min`` ..., modes plus the
+    full residual of the truncated modes) when present, else the deck envelopes (every step; with the
+    static correction cut off at ``bridge.correction_radius``), else the stored histories (output samples).
 
     Returns
     -------
-    One dict per node: ``id``, ``x``, ``y`` [m], ``source`` ("envelope" | "history") and for each
-    component c of vertical [m], lateral [m], torsional [rad]: ``c`` = max |value| and ``c_time`` [s].
+    One dict per node: ``id``, ``x``, ``y`` [m], ``source`` ("every step" | "envelope" | "history") and for
+    each component c of vertical [m], lateral [m], torsional [rad]: ``c`` = max |value| and ``c_time`` [s].
     """
     ids = _ids(res.history_node_ids)
     if ids.size == 0:
         return []
     rows = [{"id": int(i)} for i in ids]
     _place(res, rows, ids, nodes=True)
-    lo, hi = res.envelope(L.DISPLACEMENT_MIN.name), res.envelope(L.DISPLACEMENT_MAX.name)
-    lot, hit = res.envelope(L.DISPLACEMENT_MIN_TIME.name), res.envelope(L.DISPLACEMENT_MAX_TIME.name)
-    have_env = lo is not None and hi is not None and res.node_ids is not None
-    if have_env:
-        idx = res.node_index(ids)
-        lo, hi = lo[idx], hi[idx]
-        lot = lot[idx] if lot is not None else np.full(lo.shape, np.nan)
-        hit = hit[idx] if hit is not None else np.full(hi.shape, np.nan)
-        val, tim = _abs_extreme_env(lo, hi, lot, hit)
-        src = "envelope"
+    lo, hi = res.get(L.HIST_DISP_MIN), res.get(L.HIST_DISP_MAX)
+    if lo is not None and hi is not None and lo.shape == (ids.size, 3):
+        val, tim = _abs_extreme_env(lo, hi, res.get(L.HIST_DISP_MIN_TIME), res.get(L.HIST_DISP_MAX_TIME))
+        src = "every step"
     else:
-        d = res.node_displacement
-        if d is None or d.shape[0] == 0:
-            return rows
-        val, tim = _abs_extreme_hist(d, res.history_time())
-        src = "history"
+        lo, hi = res.envelope(L.DISPLACEMENT_MIN.name), res.envelope(L.DISPLACEMENT_MAX.name)
+        lot, hit = res.envelope(L.DISPLACEMENT_MIN_TIME.name), res.envelope(L.DISPLACEMENT_MAX_TIME.name)
+        have_env = lo is not None and hi is not None and res.node_ids is not None
+        if have_env:
+            idx = res.node_index(ids)
+            lo, hi = lo[idx], hi[idx]
+            lot = lot[idx] if lot is not None else np.full(lo.shape, np.nan)
+            hit = hit[idx] if hit is not None else np.full(hi.shape, np.nan)
+            val, tim = _abs_extreme_env(lo, hi, lot, hit)
+            src = "envelope"
+        else:
+            d = res.node_displacement
+            if d is None or d.shape[0] == 0:
+                return rows
+            val, tim = _abs_extreme_hist(d, res.history_time())
+            src = "history"
     for r, v, t in zip(rows, val, tim):
         r["source"] = src
         for c, name in enumerate(DISPLACEMENT_COMPONENTS):
@@ -73,7 +80,8 @@ def node_extremes(res: Results) -> list[dict[str, Any]]:
 def element_extremes(res: Results) -> list[dict[str, Any]]:
     """Extreme absolute stresses at the elements with histories, per surface (report Table 4.1).
 
-    Uses the envelopes when present, else the stored histories.
+    Uses the exact extremes over every structural step when present, else the envelopes, else the stored
+    histories (as :func:`node_extremes`).
 
     Returns
     -------
@@ -83,9 +91,13 @@ def element_extremes(res: Results) -> list[dict[str, Any]]:
     ids = _ids(res.history_element_ids)
     if ids.size == 0:
         return []
-    lo, hi = res.envelope(L.STRESS_MIN.name), res.envelope(L.STRESS_MAX.name)
+    lo, hi = res.get(L.HIST_STRESS_MIN), res.get(L.HIST_STRESS_MAX)
     lot, hit = res.envelope(L.STRESS_MIN_TIME.name), res.envelope(L.STRESS_MAX_TIME.name)
-    if lo is not None and hi is not None and res.element_ids is not None:
+    if lo is not None and hi is not None and lo.shape == (ids.size, 2, 3):
+        val, tim = _abs_extreme_env(lo, hi, res.get(L.HIST_STRESS_MIN_TIME), res.get(L.HIST_STRESS_MAX_TIME))
+        src = "every step"
+    elif (lo := res.envelope(L.STRESS_MIN.name)) is not None and (hi := res.envelope(L.STRESS_MAX.name)) is not None \
+            and res.element_ids is not None:
         idx = res.element_index(ids)
         lo, hi = lo[idx], hi[idx]
         lot = lot[idx] if lot is not None else np.full(lo.shape, np.nan)

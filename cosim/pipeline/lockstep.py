@@ -238,6 +238,7 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
         if deck is not None:
             deck.sample_start()
     response.remember(integ.q, zero_forces, corr0)
+    response.step_extremes(np.zeros(1), integ.q[None, :], None if corr0 is None else np.asarray(corr0)[None, :])
     classes, n_wheels = wheel_load_classes(scenario, source)
     wheel_loads = WheelLoadRecorder(writer, integ, classes, max(n_wheels, nw))
     site = site_outputs(writer, source)
@@ -369,7 +370,7 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
         due = run.sampler.due_block(k, kb)
         if run.deck is not None:
             run.deck.add_block(k, times, res, due)
-        run.response.record_block(integ, k, res, due, rate)
+        run.response.record_block(integ, k, res, due, rate, times)
         run.wheel_loads.update()
         run.stats.steps_with_load += int(np.count_nonzero(np.diff(res.offsets[: kb - k + 2])))
         _check_divergence(integ, res, k, kb, dt, bound)

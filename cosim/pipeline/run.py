@@ -134,6 +134,7 @@ def finish_run(run: CoupledRun, timers: np.ndarray, t_wall: float) -> dict[str, 
     """
     scenario = run.scenario
     run.response.flush()
+    run.response.write_extremes(run.writer)
     run.traffic.finish(scenario.run.duration)
     if run.site is not None:
         run.site.finish()

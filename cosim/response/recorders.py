@@ -81,9 +81,18 @@ class ResponseRecorder:
         self.correction = correction if correction is not None and correction.selected is not None else None
         self._c_prev: np.ndarray | None = None
         self._buf_c: np.ndarray | None = None
+        # exact extremes over every structural step (:meth:`step_extremes`): (min, max) and their times
+        ne = len(elements)
+        self.node_lo, self.node_hi = np.full((len(nodes), 3), np.inf), np.full((len(nodes), 3), -np.inf)
+        self.node_lo_t, self.node_hi_t = np.zeros((len(nodes), 3)), np.zeros((len(nodes), 3))
+        self.elem_lo, self.elem_hi = np.full((ne, 2, 3), np.inf), np.full((ne, 2, 3), -np.inf)
+        self.elem_lo_t, self.elem_hi_t = np.zeros((ne, 2, 3)), np.zeros((ne, 2, 3))
+        for spec in L.HISTORY_EXTREMES:  # filled at the end (:meth:`write_extremes`)
+            writer.declare(spec, (len(nodes), 3) if spec.shape == ("n", "3") else (ne, 2, 3))
 
     _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "extreme",
-              "extreme_time")
+              "extreme_time", "node_lo", "node_hi", "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t",
+              "elem_hi_t")
 
     def get_state(self) -> dict:
         """Plain-data state (:mod:`cosim.core.state`): the previous step (for interpolating samples), the
@@ -134,8 +143,42 @@ class ResponseRecorder:
             return np.full((len(rows), len(self.veh_ids), self.n_wheels), np.nan)
         return self._place(forces[rows[:, None], self._rows_slot[None, :]])
 
+    def step_extremes(self, t: np.ndarray, q: np.ndarray, corr: np.ndarray | None) -> None:
+        """Take the values of the selected nodes and elements at the structural steps at times ``t`` (k,) [s]
+        into their running extremes: modal coordinates ``q`` (k, m) and, with the static correction, the exact
+        residual ``corr`` (k, ns) of those steps (the full residual, no cut-off).  The first step that
+        attains an extreme gives its time (as ``argmin`` / ``argmax``), compared strictly with the running
+        values, as the deck envelopes are."""
+        k = len(t)
+        if k == 0:
+            return
+        nn = self.node_phi.shape[0]
+        d = np.einsum("ncm,km->knc", self.node_phi, q)
+        st = np.einsum("escm,km->kesc", self.elem_S, q)
+        if corr is not None:
+            d = d + corr[:, :3 * nn].reshape(k, nn, 3)
+            st = st + corr[:, 3 * nn:].reshape(st.shape)
+        for a, lo, hi, tlo, thi in ((d, self.node_lo, self.node_hi, self.node_lo_t, self.node_hi_t),
+                                    (st, self.elem_lo, self.elem_hi, self.elem_lo_t, self.elem_hi_t)):
+            if a.shape[1] == 0:
+                continue
+            i = a.argmin(axis=0)
+            v = np.take_along_axis(a, i[None], axis=0)[0]
+            u = v < lo
+            lo[u], tlo[u] = v[u], t[i][u]
+            i = a.argmax(axis=0)
+            v = np.take_along_axis(a, i[None], axis=0)[0]
+            u = v > hi
+            hi[u], thi[u] = v[u], t[i][u]
+
+    def write_extremes(self, writer) -> None:
+        """Write the exact per-step extremes (:data:`cosim.io.layout.HISTORY_EXTREMES`)."""
+        for spec, arr in zip(L.HISTORY_EXTREMES, (self.node_lo, self.node_hi, self.node_lo_t, self.node_hi_t,
+                                                  self.elem_lo, self.elem_hi, self.elem_lo_t, self.elem_hi_t)):
+            writer.array(spec, arr)
+
     def record_block(self, integ: CoupledIntegrator, k0: int, res, due: tuple[np.ndarray, np.ndarray, np.ndarray],
-                     rate: float) -> None:
+                     rate: float, times: np.ndarray | None = None) -> None:
         """Record the output samples that fall in a block of steps ``k0 .. k0 + nb - 1``.
 
         Equal to :meth:`sample` at every due step (and :meth:`remember` at the steps before), for
@@ -153,11 +196,19 @@ class ResponseRecorder:
             ``(j, k, alpha)`` of :meth:`OutputSampler.due_block` for the block.
         rate
             Output rate [Hz] (sample ``j`` is at ``j / rate`` s).
+        times
+            Times of the block's steps [s]: their values go into the exact per-step extremes
+            (:meth:`step_extremes`; the residual of every step is then computed, which gives the samples' rows
+            the same bits).  None: samples only.
         """
         js, ks, al = due
         nb = len(res)
         cres = None
-        if self.correction is not None:  # (nb, ns): the rows of the steps used below (samples, their step before, the last)
+        if times is not None:
+            if self.correction is not None and nb:
+                cres = self.correction.selected_of_block(res)
+            self.step_extremes(np.asarray(times)[:nb], res.q[:nb], cres)
+        elif self.correction is not None:  # (nb, ns): the rows of the steps used below (samples, their step before, the last)
             r_ = ks - k0
             need = np.concatenate([r_, r_[al < 1.0] - 1, [nb - 1]]) if nb else np.zeros(0, np.int64)
             need = np.unique(need[need >= 0]).astype(np.int64)

@@ -280,7 +280,9 @@ def _site_fit(fit: np.ndarray, ta: dict[str, Any], figs: dict[str, Path]) -> str
 
 
 def _source_note(src: str) -> str:
-    where = "envelopes (/envelopes)" if src == "envelope" else "stored histories at the output rate (no envelopes)"
+    where = {"every step": "exact extremes over every structural step (/nodes/displacement_min ...: the modes "
+                           "plus, with the static correction, the full residual of the truncated modes)",
+             "envelope": "envelopes (/envelopes)"}.get(src, "stored histories at the output rate (no envelopes)")
     return f'<p class="note">From the {where}.</p>'
 
 
