@@ -36,3 +36,16 @@ def scenario_text(**sections: dict) -> str:
 def make_scenario(source: str = "<test>", **sections: dict) -> Scenario:
     """A validated scenario from section dicts of TOML value text."""
     return loads_scenario(scenario_text(**sections), source)
+
+
+def site_beam_text(duration: float, trucks: str, start: str, run_extra: str = "", output_extra: str = "") -> str:
+    """A coupled run of the example site's traffic (scenarios/site/) over a 25 m beam with 4 modes: the
+    scenario TOML (``run_extra`` / ``output_extra``: more lines of [run] / [output])."""
+    site = (ROOT / "scenarios" / "site").as_posix()
+    return (f"[run]\nduration = {duration}\nwarmup = 40.0\ndt = 0.002\n{run_extra}"
+            "[bridge]\nmodel = \"beam\"\nspans = [25.0]\nn_modes = 4\n"
+            "[road]\nroughness = \"good\"\napproach_length = 75.0\n"
+            "[traffic]\nsource = \"site\"\nlanes = 3\nspeed_limit = 22.22\n"
+            f"[traffic.site]\ncounts = \"{site}/counts.csv\"\nspeeds = \"{site}/speeds.csv\"\n"
+            f"wim = \"{site}/wim.csv\"\ntrucks = \"{trucks}\"\nstart = \"{start}\"\n"
+            f"[output]\nfigures = false\n{output_extra}")

@@ -19,6 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import site_beam_text
 
 from cosim.cli.main import main
 from cosim.core.errors import ConfigError, ResumeError
@@ -321,44 +322,14 @@ def test_sumo_resumed_equals_uninterrupted(tmp_path, monkeypatch, boundary) -> N
         assert int(r.attrs["vehicles_entered"]) > 0
 
 
-SITE = """
-[run]
-duration = 12.0
-warmup = 40.0
-dt = 0.002
-seed = 2
-checkpoint_every = {every}
-output = "{out}"
-[bridge]
-model = "beam"
-spans = [25.0]
-n_modes = 4
-[road]
-roughness = "good"
-approach_length = 75.0
-[traffic]
-source = "site"
-lanes = 3
-speed_limit = 22.22
-[traffic.site]
-counts = "{site}/counts.csv"
-speeds = "{site}/speeds.csv"
-wim = "{site}/wim.csv"
-trucks = "bootstrap"
-start = "10:08:10"
-[output]
-figures = false
-flush_interval = 0.2
-"""
-
-
 @pytest.mark.e2e
 @pytest.mark.sumo
 def test_site_resumed_equals_uninterrupted(tmp_path, monkeypatch) -> None:
     """A coupled site run (the example site at 10:08, WIM-record trucks, induction loops) interrupted after
     its second checkpoint and resumed equals the uninterrupted run in every dataset (the fit, the detections
     and the WIM tables included) and attribute."""
-    text = SITE.replace("{site}", (ROOT / "scenarios" / "site").as_posix())
+    text = site_beam_text(12.0, "bootstrap", "10:08:10", 'seed = 2\ncheckpoint_every = {every}\noutput = "{out}"\n',
+                          "flush_interval = 0.2\n")
     sc, ref, _ = _scenario(tmp_path, text, "ref", every=3.3)
     _run(sc, ref)
     out = tmp_path / "int.h5"

@@ -13,8 +13,9 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-
 import traffic_contract as tc
+from conftest import ROOT, site_beam_text
+
 from cosim.core.errors import ConfigError
 from cosim.pipeline.traffic_only import run_traffic
 from cosim.scenario.loading import load_scenario, loads_scenario
@@ -22,8 +23,6 @@ from cosim.site.compare import summary
 from cosim.traffic.base import TrafficSource
 from cosim.traffic.site import SiteTraffic
 from cosim.vehicles.models import VehicleModel
-
-from conftest import ROOT
 
 pytestmark = pytest.mark.sumo
 
@@ -231,32 +230,7 @@ def test_the_wheel_load_summary_of_a_coupled_run_holds_the_wim_record_models(tmp
     from cosim.pipeline.run import run_simulation
     from cosim.scenario import site as scenario_site
 
-    site = ROOT / "scenarios" / "site"
-    text = textwrap.dedent(f"""
-        [run]
-        duration = 6.0
-        warmup = 40.0
-        dt = 0.002
-        [bridge]
-        model = "beam"
-        spans = [25.0]
-        n_modes = 4
-        [road]
-        roughness = "good"
-        approach_length = 75.0
-        [traffic]
-        source = "site"
-        lanes = 3
-        speed_limit = 22.22
-        [traffic.site]
-        counts = "{(site / 'counts.csv').as_posix()}"
-        speeds = "{(site / 'speeds.csv').as_posix()}"
-        wim = "{(site / 'wim.csv').as_posix()}"
-        trucks = "replay"
-        start = "10:08:10"
-        [output]
-        figures = false
-        """)
+    text = site_beam_text(6.0, "replay", "10:08:10")
     sc = loads_scenario(text, tmp_path / "s.toml")
     rec = next(r for r in scenario_site.load(sc).fleet.records if r.n_axles == 7 and abs(r.time - 36496.77) < 0.01)
     out = run_simulation(sc, tmp_path / "r.h5", progress=False, figures=False, report=False)
