@@ -48,9 +48,11 @@ def write_residual(res: ResidualInfluence, path: str | Path) -> Path:
                        cutoff_error_stress=float(res.cutoff_error.get("stress", 0.0)))
         for k, v in res.attrs.items():
             f.attrs[k] = v
+        # contiguous, uncompressed: gzip saved 12 % of the prototype's 56 MB and made every run read it in
+        # 0.43 s instead of 0.02 s (2.6 GB with correction_radius = inf: 35 s); any layout reads alike
         f.create_dataset("ptr", data=res.ptr).attrs["units"] = "1"
-        f.create_dataset("rows", data=res.rows, compression="gzip").attrs["units"] = "1"
-        f.create_dataset("H", data=res.H, compression="gzip").attrs["units"] = "m, rad or Pa per N of tyre force"
+        f.create_dataset("rows", data=res.rows).attrs["units"] = "1"
+        f.create_dataset("H", data=res.H).attrs["units"] = "m, rad or Pa per N of tyre force"
     os.replace(tmp, path)
     return path
 
