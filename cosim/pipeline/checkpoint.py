@@ -68,8 +68,9 @@ from cosim.scenario.model import Scenario
 
 log = logging.getLogger(__name__)
 
-VERSION = 1
-"""Version of the checkpoint's content (a checkpoint of another version is refused)."""
+VERSION = 2
+"""Version of the checkpoint's content (a checkpoint of another version is refused).  2: the SUMO source
+replayed instead of restored from SUMO's state file, and the exact per-step extremes of the selected outputs."""
 
 after_write: Callable[[Path, int], None] | None = None
 """Test hook: called with (checkpoint path, step) after every checkpoint written (a test stops a run here)."""

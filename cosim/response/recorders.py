@@ -76,8 +76,6 @@ class ResponseRecorder:
         self._block = 256
         self._nbuf = 0
         self._buf_q: np.ndarray | None = None
-        self.extreme = np.zeros((len(nodes), 3))
-        self.extreme_time = np.zeros((len(nodes), 3))
         self.correction = correction if correction is not None and correction.selected is not None else None
         self._c_prev: np.ndarray | None = None
         self._buf_c: np.ndarray | None = None
@@ -90,13 +88,13 @@ class ResponseRecorder:
         for spec in L.HISTORY_EXTREMES:  # filled at the end (:meth:`write_extremes`)
             writer.declare(spec, (len(nodes), 3) if spec.shape == ("n", "3") else (ne, 2, 3))
 
-    _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "extreme",
-              "extreme_time", "node_lo", "node_hi", "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t",
+    _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "node_lo", "node_hi", "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t",
               "elem_hi_t")
 
     def get_state(self) -> dict:
         """Plain-data state (:mod:`cosim.core.state`): the previous step (for interpolating samples), the
-        buffered samples not yet written, the extreme node displacements and their times."""
+        buffered samples not yet written, the exact per-step extremes of the selected nodes and elements and
+        their times."""
         return _state.collect(self, self._STATE)
 
     def set_state(self, state: dict) -> None:
@@ -170,6 +168,12 @@ class ResponseRecorder:
             v = np.take_along_axis(a, i[None], axis=0)[0]
             u = v > hi
             hi[u], thi[u] = v[u], t[i][u]
+
+    @property
+    def extreme(self) -> np.ndarray:
+        """(n, 3) the signed value of largest magnitude of every selected node's displacement components over
+        every step so far (vertical [m], lateral [m], torsional [rad])."""
+        return np.where(np.abs(self.node_lo) > np.abs(self.node_hi), self.node_lo, self.node_hi)
 
     def write_extremes(self, writer) -> None:
         """Write the exact per-step extremes (:data:`cosim.io.layout.HISTORY_EXTREMES`)."""
@@ -312,12 +316,6 @@ class ResponseRecorder:
             nn = self.node_phi.shape[0]
             d = d + C[:, :3 * nn].reshape(k, nn, 3)
         self.disp.append(d)
-        if len(d):
-            i = np.abs(d).argmax(axis=0)
-            best = np.take_along_axis(d, i[None], axis=0)[0]
-            upd = np.abs(best) > np.abs(self.extreme)
-            self.extreme = np.where(upd, best, self.extreme)
-            self.extreme_time = np.where(upd, T[i], self.extreme_time)
         self.pdisp.append(np.einsum("pcm,km->kpc", self.point_phi, Q))
         stress = np.einsum("escm,km->kesc", self.elem_S, Q)
         if C is not None:
