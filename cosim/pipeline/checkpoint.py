@@ -45,7 +45,8 @@ saves only its bookkeeping and last frames, and on resume replays SUMO from its 
 demand and seed; the loop only reads from SUMO) to the checkpoint's traffic step, then checks that the
 replayed frame equals the saved one to the bit (:meth:`cosim.traffic.sumo.SumoTraffic.set_state`; a
 mismatch, e.g. another SUMO version, refuses the resume).  The replay costs SUMO's own time, about 3 s
-per simulated hour (measured: the prototype ring 3.2 s, the example site's morning hour 1.1 s).  Site traffic (a SUMO source) is resumed the same way.
+per simulated hour (measured: the prototype ring 3.2 s, the example site's morning hour 1.1 s).  Site
+traffic (a SUMO source) is resumed the same way.
 """
 
 from __future__ import annotations

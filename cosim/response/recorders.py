@@ -88,8 +88,8 @@ class ResponseRecorder:
         for spec in L.HISTORY_EXTREMES:  # filled at the end (:meth:`write_extremes`)
             writer.declare(spec, (len(nodes), 3) if spec.shape == ("n", "3") else (ne, 2, 3))
 
-    _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "node_lo", "node_hi", "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t",
-              "elem_hi_t")
+    _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "node_lo", "node_hi",
+              "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t", "elem_hi_t")
 
     def get_state(self) -> dict:
         """Plain-data state (:mod:`cosim.core.state`): the previous step (for interpolating samples), the
@@ -212,7 +212,7 @@ class ResponseRecorder:
             if self.correction is not None and nb:
                 cres = self.correction.selected_of_block(res)
             self.step_extremes(np.asarray(times)[:nb], res.q[:nb], cres)
-        elif self.correction is not None:  # (nb, ns): the rows of the steps used below (samples, their step before, the last)
+        elif self.correction is not None:  # (nb, ns): the rows of the steps used below (samples, the steps before, the last)
             r_ = ks - k0
             need = np.concatenate([r_, r_[al < 1.0] - 1, [nb - 1]]) if nb else np.zeros(0, np.int64)
             need = np.unique(need[need >= 0]).astype(np.int64)

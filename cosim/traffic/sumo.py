@@ -517,7 +517,8 @@ class SumoTraffic:
 
         SUMO is deterministic for a given network, demand, seed and version, and the coupled loop only
         reads from it, so stepping it from the setup's step to the checkpoint's gives the interrupted
-        run's simulation bit for bit (measured: 0.09 ms per traffic step on the prototype ring, 3.2 s per simulated hour).
+        run's simulation bit for bit (measured: 0.09 ms per traffic step on the prototype ring, 3.2 s per
+        simulated hour).
 
         Raises
         ------
