@@ -374,3 +374,28 @@ def test_a_study_run_killed_after_a_checkpoint_is_resumed_by_its_worker(tmp_path
     assert info["status"] == "complete", info
     assert resumed and min(resumed) > step  # it went on from the checkpoint, not from the start
     assert differences(ref, out, ignore={"scenario"}) == []
+
+
+def test_an_edited_input_file_changes_the_scenario_hash(tmp_path) -> None:
+    """The resume check and a study's run key cover the contents of the files a scenario reads (here the site's
+    counts, speeds and WIM records, copied next to the scenario): one byte more in counts.csv changes both, as
+    a scenario without input files keeps the hash of its text alone."""
+    import hashlib
+    import shutil
+
+    from cosim.study.spec import scenario_key
+
+    site = tmp_path / "site"
+    shutil.copytree(ROOT / "scenarios" / "site", site)
+    text = site_beam_text(12.0, "bootstrap", "10:08:10").replace((ROOT / "scenarios" / "site").as_posix(),
+                                                                 site.as_posix())
+    sc = loads_scenario(text, tmp_path / "s.toml")
+    h0, k0 = ckp.scenario_hash(sc), scenario_key(sc.to_toml(), sc)
+    counts = site / "counts.csv"
+    data = counts.read_bytes()
+    counts.write_bytes(data + b"\n")
+    assert ckp.scenario_hash(sc) != h0 and scenario_key(sc.to_toml(), sc) != k0
+    counts.write_bytes(data)
+    assert ckp.scenario_hash(sc) == h0 and scenario_key(sc.to_toml(), sc) == k0
+    plain = loads_scenario(LISTED.format(out=(tmp_path / "l.h5").as_posix(), every=1.0), tmp_path / "l.toml")
+    assert scenario_key(plain.to_toml(), plain) == hashlib.sha256(plain.to_toml().encode()).hexdigest()[:16]

@@ -6,7 +6,8 @@ arrays and scalars (loaded with ``allow_pickle=False``: data only, no code):
 * the structural step ``k`` of the end of the block it was taken after, and its time ``k dt`` [s];
 * the row count of every growing dataset of the results file at that step (the file was flushed
   and fsynced just before, so these rows are on disk);
-* a hash of the effective scenario (:func:`scenario_hash`; a resume of another scenario is refused);
+* a hash of the effective scenario and of its input files' contents (:func:`scenario_hash`; a resume of
+  another scenario, or after an edit of a data file it reads, is refused);
 * the state of every stateful part of the loop (:func:`run_state`): the traffic source (the CA's
   lattice and random generator; the listed vehicles' clock; SUMO: see below), the fleet and the
   coupled integrator (modal ``q, qd, qdd``, every vehicle's DOFs, velocities, accelerations, contact
@@ -52,7 +53,6 @@ traffic (a SUMO source) is resumed the same way.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -105,10 +105,13 @@ def source_path(results: Path) -> Path:
 
 def scenario_hash(scenario: Scenario) -> str:
     """SHA-256 of the effective scenario (its TOML form) without the keys that change no result
-    (``run.checkpoint_every``, ``output.flush_interval``)."""
+    (``run.checkpoint_every``, ``output.flush_interval``), with the contents of its input files (site data, a
+    road profile, a modal file: :func:`cosim.scenario.inputs.content_digest`)."""
+    from cosim.scenario.inputs import content_digest
+
     sc = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, checkpoint_every=0.0),
                              output=dataclasses.replace(scenario.output, flush_interval=1.0))
-    return hashlib.sha256(sc.to_toml().encode()).hexdigest()
+    return content_digest(sc)
 
 
 # -- the state of a run -----------------------------------------------------------------------------
@@ -305,9 +308,9 @@ def open_resume(scenario: Scenario, out: Path) -> Resume:
     cp = read_checkpoint(ck)
     digest = scenario_hash(scenario)
     if cp.scenario_hash != digest:
-        raise ResumeError(f"the scenario is not the one checkpointed in {ck} (hash {cp.scenario_hash[:12]}, now "
-                          f"{digest[:12]}): resume with the same scenario file and --set overrides, or start again "
-                          "with --overwrite")
+        raise ResumeError(f"the scenario or one of its input files is not the one checkpointed in {ck} (hash "
+                          f"{cp.scenario_hash[:12]}, now {digest[:12]}): resume with the same scenario file, --set "
+                          "overrides and data files, or start again with --overwrite")
     src = source_path(out)
     part = partial_path(out)
     if not src.exists():

@@ -241,8 +241,14 @@ def replicate_seeds(study_seed: int, replicates: int) -> list[int]:
             for s in np.random.SeedSequence(study_seed).spawn(replicates)]
 
 
-def scenario_key(text: str) -> str:
-    """The run key of an effective scenario text (16 hex digits of its SHA-256)."""
+def scenario_key(text: str, scenario: Scenario | None = None) -> str:
+    """The run key of an effective scenario text: 16 hex digits of its SHA-256, with ``scenario`` the digest of
+    the text and of its input files' contents (:func:`cosim.scenario.inputs.content_digest`: an edited site file
+    makes other runs; a scenario without input files keeps the key of its text)."""
+    if scenario is not None:
+        from cosim.scenario.inputs import content_digest
+
+        return content_digest(scenario, text)[:16]
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
@@ -391,7 +397,7 @@ def loads_study(text: str, path: str | Path, overrides: tuple[str, ...] | list[s
                     raise ConfigError(f"{src} (axes.{hit})", hit, values[hit], exc.message + extra) from None
                 raise ConfigError(f"{src} (axes: {combo})", exc.key, exc.value, exc.message) from None
             text_r = sc.to_toml()
-            run = StudyRun(len(runs), values, r, sc.run.seed, sc, text_r, scenario_key(text_r))
+            run = StudyRun(len(runs), values, r, sc.run.seed, sc, text_r, scenario_key(text_r, sc))
             if run.key in seen:
                 other = seen[run.key]
                 raise ConfigError(src, "axes", run.label,
