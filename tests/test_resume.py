@@ -9,6 +9,7 @@ once its first checkpoint is on disk.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -214,13 +215,20 @@ def test_listed_resumed_equals_uninterrupted(tmp_path, monkeypatch) -> None:
 
 
 @pytest.mark.e2e
-def test_a_run_killed_with_sigkill_resumes_to_the_same_file(tmp_path) -> None:
-    """``cosim run`` in a subprocess, SIGKILL once its first checkpoint is on disk, ``cosim run --resume``."""
+@pytest.mark.parametrize("traffic", ["ca", pytest.param("site", marks=pytest.mark.sumo)])
+def test_a_run_killed_with_sigkill_resumes_to_the_same_file(tmp_path, traffic: str) -> None:
+    """``cosim run`` in a subprocess, SIGKILL once its first checkpoint is on disk, ``cosim run --resume`` in
+    another process: CA traffic, and site traffic (whose WIM-record vehicle types must have the same keys in
+    every process: they were the models' memory addresses once, and a resume after a kill was refused)."""
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    sc, ref, _ = _scenario(tmp_path / "a", CA, "run", every=3.0, duration=60.0)
+    # site: the 7-axle WIM record of 10:08:16.77 is on the path at the first checkpoint (10 s)
+    text = CA if traffic == "ca" else site_beam_text(
+        60.0, "replay", "10:08:10", 'checkpoint_every = {every}\noutput = "{out}"\n', "flush_interval = 0.2\n")
+    every = 3.0 if traffic == "ca" else 10.0
+    sc, ref, _ = _scenario(tmp_path / "a", text, "run", every=every, duration=60.0)
     _run(sc, ref)
-    sc, out, toml = _scenario(tmp_path / "b", CA, "run", every=3.0, duration=60.0)
+    sc, out, toml = _scenario(tmp_path / "b", text, "run", every=every, duration=60.0)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "-q", "run", str(toml), "--no-report"], env=env,
                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -236,6 +244,8 @@ def test_a_run_killed_with_sigkill_resumes_to_the_same_file(tmp_path) -> None:
     assert 0 < cp.step < 30000
     with Results(partial_path(out)) as r:
         assert r.status == "killed"
+    if traffic == "site":  # a WIM-record model among the vehicle types of the checkpoint
+        assert any(k.startswith("model.wim_") for k in json.loads(str(cp.state["fleet/integ/type_keys"])))
     assert main(["-q", "run", str(toml), "--resume", "--no-report"]) == 0
     assert differences(ref, out, ignore={"scenario"}) == []
     with Results(ref) as a, Results(out) as b:  # the same scenario but for the folder of run.output

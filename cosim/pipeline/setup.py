@@ -31,6 +31,9 @@ def _model_factory(source: TrafficSource):
     from its specification, a site vehicle's WIM-record model as the source holds it (vehicles that are the
     same record share one integrator type)."""
     cache: dict[str, VehicleModel] = {}
+    # the source's own models numbered in its order (a key that is the same in every process, which a
+    # checkpoint's vehicle types must be: the models' ids are not)
+    index = {id(m): k for k, m in enumerate(getattr(source, "record_models", lambda: [])())}
 
     def library(name: str) -> VehicleModel:
         if name not in cache:
@@ -42,7 +45,13 @@ def _model_factory(source: TrafficSource):
         if spec is None:
             return cname, lambda: library(cname)
         if isinstance(spec, VehicleModel):  # built by the source, which keeps it for the run
-            return f"model.{spec.name}.{id(spec):x}", lambda: spec
+            k = index.get(id(spec))
+            if k is None:  # a model the source had not listed when the fleet was made
+                index.update({id(m): j for j, m in enumerate(getattr(source, "record_models", lambda: [])())})
+                k = index.get(id(spec))
+            if k is None:  # a source that does not list its models: a key of this process only
+                return f"model.{spec.name}.id{id(spec):x}", lambda: spec
+            return f"model.{spec.name}.{k}", lambda: spec
         return f"listed.{vid}", lambda: vehicle_model(spec)
 
     return key_of
