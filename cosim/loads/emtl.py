@@ -250,11 +250,28 @@ class EMTLAccumulator:
         while b < nb:  # one compiled call, or a few when the rainflow stack must grow in between
             b1 = _kf.emtl_block(x, y, P, offsets, times, b, self._selected64, out, self._gx, self._gy, loads,
                                 *self.state.kargs, counts)
-            for r in counts[b:b1].tolist():
-                self._book(r)
+            self._book_many(counts[b:b1])
             b = b1
         self.loads = loads
         return out
+
+    def _book_many(self, rs: np.ndarray) -> None:
+        """:meth:`_book` of several kernel steps at once (the same tallies; a stack growth per negative value)."""
+        n = len(rs)
+        neg = rs < 0
+        n_neg = int(np.count_nonzero(neg))
+        self.n_steps += n
+        if self.rainflow is not None:
+            rf = self.rainflow
+            rf.n_samples += n
+            rf.n_turning_points += int(np.where(neg, -rs - 1, rs).sum())
+            for _ in range(n_neg):
+                rf.state.grow()
+        else:
+            for _ in range(n_neg):
+                self.state.grow()
+        if self.passage is not None:
+            self.passage.n_samples += n
 
     def _book(self, r: int) -> None:
         """Book one kernel step (its return value ``r``) in the counters' tallies."""
