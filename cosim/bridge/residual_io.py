@@ -36,42 +36,56 @@ LOWRANK_FORMAT = "cosim-residual-lowrank"
 LOWRANK_FORMAT_VERSION = 1
 
 
-def write_residual(res: ResidualInfluence, path: str | Path) -> Path:
-    """Write ``res`` to ``path`` (atomically: a temporary file renamed when complete)."""
+def _write_atomic(path: str | Path, attrs: dict, extra_attrs: dict, datasets: dict) -> Path:
+    """Write an HDF5 file of root attributes and ``{name: (array, units)}`` datasets (contiguous, uncompressed)
+    atomically: a temporary file renamed when complete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     with h5py.File(tmp, "w") as f:
-        f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, radius=float(res.radius), n_modes=res.n_modes,
-                       n_nodes=res.n_nodes, n_elements=res.n_elements,
-                       cutoff_error_displacement=float(res.cutoff_error.get("displacement", 0.0)),
-                       cutoff_error_stress=float(res.cutoff_error.get("stress", 0.0)))
-        for k, v in res.attrs.items():
+        f.attrs.update(attrs)
+        for k, v in extra_attrs.items():
             f.attrs[k] = v
-        # contiguous, uncompressed: gzip saved 12 % of the prototype's 56 MB and made every run read it in
-        # 0.43 s instead of 0.02 s (2.6 GB with correction_radius = inf: 35 s); any layout reads alike
-        f.create_dataset("ptr", data=res.ptr).attrs["units"] = "1"
-        f.create_dataset("rows", data=res.rows).attrs["units"] = "1"
-        f.create_dataset("H", data=res.H).attrs["units"] = "m, rad or Pa per N of tyre force"
+        for name, (data, units) in datasets.items():
+            f.create_dataset(name, data=data).attrs["units"] = units
     os.replace(tmp, path)
     return path
 
 
+def _read_checked(path: Path, fmt: str, version: str, what: str, names: tuple[str, ...]) -> tuple[dict, list]:
+    """Root attributes (plain values, without the format keys) and the datasets ``names`` of a file of format
+    ``fmt`` and computation ``version``; ValueError for another format or an older computation."""
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != fmt:
+            raise ValueError(f"{path}: not a cosim {what} file (format = {f.attrs.get('format')!r})")
+        if f.attrs.get("version") != version:
+            raise ValueError(f"{path}: {what} version {f.attrs.get('version')!r}, expected {version!r}")
+        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
+        data = [f[n][()] for n in names]
+    for k in ("format", "format_version"):
+        attrs.pop(k, None)
+    return attrs, data
+
+
+def write_residual(res: ResidualInfluence, path: str | Path) -> Path:
+    """Write ``res`` to ``path`` (atomically: a temporary file renamed when complete).
+
+    Contiguous and uncompressed: gzip saved 12 % of the prototype's 56 MB and made every run read it in 0.43 s
+    instead of 0.02 s (2.6 GB with ``correction_radius = inf``: 35 s); any layout reads alike."""
+    return _write_atomic(path, dict(format=FORMAT, format_version=FORMAT_VERSION, radius=float(res.radius),
+                                    n_modes=res.n_modes, n_nodes=res.n_nodes, n_elements=res.n_elements,
+                                    cutoff_error_displacement=float(res.cutoff_error.get("displacement", 0.0)),
+                                    cutoff_error_stress=float(res.cutoff_error.get("stress", 0.0))),
+                         res.attrs, {"ptr": (res.ptr, "1"), "rows": (res.rows, "1"),
+                                     "H": (res.H, "m, rad or Pa per N of tyre force")})
+
+
 def read_residual(path: str | Path) -> ResidualInfluence:
     """Read a residual file; raises ValueError for another format or an older computation."""
-    path = Path(path)
-    with h5py.File(path, "r") as f:
-        if f.attrs.get("format") != FORMAT:
-            raise ValueError(f"{path}: not a cosim residual file (format = {f.attrs.get('format')!r})")
-        if f.attrs.get("version") != RESIDUAL_VERSION:
-            raise ValueError(f"{path}: residual version {f.attrs.get('version')!r}, expected {RESIDUAL_VERSION!r}")
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
-        ptr, rows, H = f["ptr"][()], f["rows"][()], f["H"][()]
+    attrs, (ptr, rows, H) = _read_checked(Path(path), FORMAT, RESIDUAL_VERSION, "residual", ("ptr", "rows", "H"))
     radius = float(attrs.pop("radius"))
     err = {"displacement": float(attrs.pop("cutoff_error_displacement")),
            "stress": float(attrs.pop("cutoff_error_stress"))}
-    for k in ("format", "format_version"):
-        attrs.pop(k, None)
     return ResidualInfluence(ptr=ptr, rows=rows, H=H, n_nodes=int(attrs.pop("n_nodes")),
                              n_elements=int(attrs.pop("n_elements")), radius=radius, n_modes=int(attrs.pop("n_modes")),
                              cutoff_error={} if not math.isfinite(radius) else err, attrs=attrs)
@@ -79,31 +93,15 @@ def read_residual(path: str | Path) -> ResidualInfluence:
 
 def write_lowrank(low: ResidualLowRank, path: str | Path) -> Path:
     """Write ``low`` to ``path`` (atomically: a temporary file renamed when complete)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
-        f.attrs.update(format=LOWRANK_FORMAT, format_version=LOWRANK_FORMAT_VERSION, radius=float(low.radius), n_modes=low.n_modes)
-        for k, v in low.attrs.items():
-            f.attrs[k] = v
-        f.create_dataset("U", data=low.U).attrs["units"] = "m, rad or Pa per unit coordinate"
-        f.create_dataset("W", data=low.W).attrs["units"] = "1/N"
-        f.create_dataset("sigma", data=low.sigma).attrs["units"] = "1"
-    os.replace(tmp, path)
-    return path
+    return _write_atomic(path, dict(format=LOWRANK_FORMAT, format_version=LOWRANK_FORMAT_VERSION,
+                                    radius=float(low.radius), n_modes=low.n_modes), low.attrs,
+                         {"U": (low.U, "m, rad or Pa per unit coordinate"), "W": (low.W, "1/N"),
+                          "sigma": (low.sigma, "1")})
 
 
 def read_lowrank(path: str | Path) -> ResidualLowRank:
     """Read a low-rank file; raises ValueError for another format or an older computation."""
-    path = Path(path)
-    with h5py.File(path, "r") as f:
-        if f.attrs.get("format") != LOWRANK_FORMAT:
-            raise ValueError(f"{path}: not a cosim low-rank residual file (format = {f.attrs.get('format')!r})")
-        if f.attrs.get("version") != LOWRANK_VERSION:
-            raise ValueError(f"{path}: low-rank version {f.attrs.get('version')!r}, expected {LOWRANK_VERSION!r}")
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items()}
-        U, W, sigma = f["U"][()], f["W"][()], f["sigma"][()]
-    for k in ("format", "format_version"):
-        attrs.pop(k, None)
+    attrs, (U, W, sigma) = _read_checked(Path(path), LOWRANK_FORMAT, LOWRANK_VERSION, "low-rank residual",
+                                         ("U", "W", "sigma"))
     return ResidualLowRank(U=U, W=W, sigma=sigma, radius=float(attrs.pop("radius")), n_modes=int(attrs.pop("n_modes")),
                            attrs=attrs)
