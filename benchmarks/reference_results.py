@@ -25,6 +25,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from cosim.io.reader import file_datasets, same_values
+
 ROOT = Path(__file__).resolve().parents[1]
 
 CASES: dict[str, tuple[str, list[str]]] = {
@@ -52,31 +54,15 @@ def write(folder: Path, extra: list[str] | None = None) -> None:
         subprocess.run(cmd, check=True, cwd=ROOT)
 
 
-def _walk(f: h5py.File) -> dict[str, h5py.Dataset]:
-    out: dict[str, h5py.Dataset] = {}
-    f.visititems(lambda name, obj: out.__setitem__(name, obj) if isinstance(obj, h5py.Dataset) else None)
-    return out
-
-
-def _equal(a: np.ndarray, b: np.ndarray) -> bool:
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.names:
-        return all(_equal(a[n], b[n]) for n in a.dtype.names)
-    if a.dtype.kind == "f":
-        return bool(np.array_equal(a, b, equal_nan=True))
-    return bool(np.array_equal(a, b))
-
-
 def compare(a_dir: Path, b_dir: Path) -> int:
     bad = 0
     for name in CASES:
         fa, fb = a_dir / f"{name}.h5", b_dir / f"{name}.h5"
         with h5py.File(fa, "r") as A, h5py.File(fb, "r") as B:
-            da, db = _walk(A), _walk(B)
+            da, db = file_datasets(A), file_datasets(B)
             common = sorted(set(da) & set(db))
             only_a, only_b = sorted(set(da) - set(db)), sorted(set(db) - set(da))
-            diff = [k for k in common if not _equal(da[k][()], db[k][()])]
+            diff = [k for k in common if not same_values(da[k][()], db[k][()])]
             attr_diff = []
             for k in ["/"] + common:
                 oa, ob = A[k], B[k]
@@ -84,7 +70,7 @@ def compare(a_dir: Path, b_dir: Path) -> int:
                     if key in VOLATILE_ATTRS:
                         continue
                     va, vb = oa.attrs[key], ob.attrs[key]
-                    if not _equal(np.asarray(va), np.asarray(vb)):
+                    if not same_values(np.asarray(va), np.asarray(vb)):
                         attr_diff.append(f"{k}@{key}")
             print(f"{name}: {len(common)} datasets identical: {len(common) - len(diff)}; differ: {diff or 'none'}; "
                   f"attrs differ: {attr_diff or 'none'}; only in {a_dir.name}: {only_a or 'none'}; "

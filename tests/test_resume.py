@@ -24,7 +24,7 @@ from conftest import site_beam_text
 
 from cosim.cli.main import main
 from cosim.core.errors import ConfigError, ResumeError
-from cosim.io.reader import Results
+from cosim.io.reader import Results, file_datasets, same_values
 from cosim.io.writer import partial_path
 from cosim.pipeline import checkpoint as ckp
 from cosim.pipeline.run import run_simulation
@@ -104,36 +104,19 @@ figures = false
 """
 
 
-def _walk(f: h5py.File) -> dict[str, h5py.Dataset]:
-    out: dict[str, h5py.Dataset] = {}
-    f.visititems(lambda name, obj: out.__setitem__(name, obj) if isinstance(obj, h5py.Dataset) else None)
-    return out
-
-
-def _equal(a, b) -> bool:
-    a, b = np.asarray(a), np.asarray(b)
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.names:
-        return all(_equal(a[n], b[n]) for n in a.dtype.names)
-    if a.dtype.kind == "f":
-        return bool(np.array_equal(a, b, equal_nan=True))
-    return bool(np.array_equal(a, b))
-
-
 def differences(fa: Path, fb: Path, ignore: set[str] = frozenset()) -> list[str]:
     """Datasets and attributes (outside :data:`VOLATILE` and ``ignore``) that differ between two files."""
     bad: list[str] = []
     with h5py.File(fa, "r") as A, h5py.File(fb, "r") as B:
-        da, db = _walk(A), _walk(B)
+        da, db = file_datasets(A), file_datasets(B)
         bad += [f"only in one: {k}" for k in sorted(set(da) ^ set(db))]
-        bad += [k for k in sorted(set(da) & set(db)) if not _equal(da[k][()], db[k][()])]
+        bad += [k for k in sorted(set(da) & set(db)) if not same_values(da[k][()], db[k][()])]
         for k in ["/"] + sorted(set(da) & set(db)):
             oa, ob = A[k], B[k]
             for key in sorted((set(oa.attrs) | set(ob.attrs)) - VOLATILE - set(ignore)):
                 if key not in oa.attrs or key not in ob.attrs:
                     bad.append(f"{k}@{key} in one file only")
-                elif not _equal(oa.attrs[key], ob.attrs[key]):
+                elif not same_values(oa.attrs[key], ob.attrs[key]):
                     bad.append(f"{k}@{key}")
         n = len(da)
     assert n > 20, "the comparison must cover the results datasets"
@@ -298,7 +281,7 @@ def test_checkpoint_file_holds_plain_data(tmp_path) -> None:
     for k, v in state.items():
         got = cp.state[k]
         if isinstance(v, np.ndarray):
-            assert got.dtype == v.dtype and _equal(got, v) and np.signbit(got).tolist() == np.signbit(v).tolist()
+            assert got.dtype == v.dtype and same_values(got, v) and np.signbit(got).tolist() == np.signbit(v).tolist()
         else:
             assert type(got) is type(v) and got == v
     with np.load(path, allow_pickle=False) as z:

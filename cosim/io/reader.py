@@ -613,3 +613,23 @@ def _make_grid(gx: np.ndarray | None, gy: np.ndarray | None, xyz: np.ndarray | N
 def _nearest(grid: np.ndarray, v: np.ndarray) -> np.ndarray:
     i = np.clip(np.searchsorted(grid, v), 1, grid.size - 1)
     return np.where(np.abs(grid[i - 1] - v) <= np.abs(grid[i] - v), i - 1, i)
+
+
+def file_datasets(f: h5py.File) -> dict[str, h5py.Dataset]:
+    """Every dataset of an open HDF5 file, by its path inside the file."""
+    out: dict[str, h5py.Dataset] = {}
+    f.visititems(lambda name, obj: out.__setitem__(name, obj) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def same_values(a: Any, b: Any) -> bool:
+    """Two arrays (or compound tables) of the same shape, dtype and values, NaN equal to NaN: the bit-for-bit
+    comparison of results files (resume tests, reference results)."""
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype.names:
+        return all(same_values(a[n], b[n]) for n in a.dtype.names)
+    if a.dtype.kind == "f":
+        return bool(np.array_equal(a, b, equal_nan=True))
+    return bool(np.array_equal(a, b))
