@@ -224,3 +224,29 @@ def test_residual_kernels_sum_the_terms_in_order() -> None:
             for j in range(12):
                 ref = ref + (f[k] * Pt[j]) * Hsel[e, j]
         assert np.array_equal(out[b].view(np.int64), ref.view(np.int64))
+
+
+def test_a_single_candidate_row_gets_its_residual(plate) -> None:
+    """A run in which exactly one row may set an extreme: the skipping envelope evaluates that row as two
+    copies (a BLAS product with one row rounds differently), and the residual goes to the copy its column
+    map names; both copies must carry it, or the modal-only copy sets the extreme (found in review: the
+    skipping envelope differed from the full one in this case)."""
+    st, mm = plate
+    mesh = st.mesh
+    corr = StaticCorrection(mesh, rmod.build_residual(st, mm, radius=rmod.DEFAULT_RADIUS))
+    n = 40
+    t = 0.002 * np.arange(n)
+    Q = _modal_history(mm, n, 3)
+    contacts = [(np.array([6.0]), np.array([0.2]), np.array([8e4 * (1 + 0.1 * k / n)])) for k in range(n)]
+    envs = [DeckEnvelope(mm, block=64, correction=corr, skip=s, run=50) for s in (False, True)]
+    row = 3 * mesh.node_ids.size + 6 * int(mesh.locate(np.array([6.0 + mesh.grid_x[0]]), np.array([0.2]))[0][0]) + 3
+    for env in envs:
+        env.vmin[:] = -1e30  # every row but one cannot set an extreme
+        env.vmax[:] = 1e30
+        env.vmin[row], env.vmax[row] = np.inf, -np.inf
+        _fill(env, t, Q, contacts, 7)
+    assert envs[1].rows_evaluated == 2 * n  # one row, evaluated as two copies
+    assert envs[0].vmax[row] == envs[1].vmax[row] and envs[0].vmin[row] == envs[1].vmin[row]
+    plain = DeckEnvelope(mm, block=64, skip=False)
+    _fill(plain, t, Q, None, 7)
+    assert plain.vmax[row] != envs[1].vmax[row]  # the residual is in it

@@ -200,7 +200,8 @@ class DeckEnvelope:
                     self._eslot[self._els[:ne]] = -1
                 continue
             idx = np.flatnonzero(self._mark)
-            if len(idx) == 1:  # a BLAS product with one row takes another code path (other bits)
+            dup = len(idx) == 1
+            if dup:  # a BLAS product with one row takes another code path (other bits)
                 idx = np.concatenate([idx, idx])
             self.rows_evaluated += (i1 - i0) * len(idx)
             Y = self._product(i0, i1, idx)  # (n, nc) float32 BLAS-3: the bits of the product on all rows
@@ -218,6 +219,8 @@ class DeckEnvelope:
                 tm["field_sel"] = tm.get("field_sel", 0.0) + t2 - t1
             if ne:
                 self._eslot[self._els[:ne]] = -1
+            if dup:  # the residual went to the second copy only (the row's column is the last one given)
+                Y[:, 0] = Y[:, 1]
             ek.update_cols(Y, idx, self.T, i0, self.vmin, self.vmax, self.tmin, self.tmax)
         if corr is not None:
             corr.seconds += t_corr
