@@ -17,6 +17,18 @@ and of a low-rank far field (:class:`cosim.bridge.residual_lowrank.ResidualLowRa
     /U      (R, r)      float64 output rows per unit quasi-static coordinate [m, rad or Pa]
     /W      (E, 12, r)  float64 quasi-static coordinates per unit tyre force (+ down) per ACM term [1/N]
     /sigma  (r,)        singular values of the scaled far operator [-]
+
+and of a block low-rank (tiled) residual (:func:`cosim.bridge.residual_tiles.build_tiles`;
+``format = "cosim-residual-tiles"``, ``format_version = 1``)::
+
+    /            attrs: format, format_version, version, tile [m], rank, n_modes, n_nodes, n_elements,
+                        origin_x, origin_y [m], nx, ny (tiles), and the provenance attributes
+    /ptr, /rows, /H     the near field, as a residual file (per element, exact within the tile neighbourhood;
+                        H float32)
+    /row_tile   (R,)             int64 tile of every output row
+    /U          (R, k)           float32 basis row of every output row [m, rad or Pa per unit coordinate]
+    /W          (3 N, tiles, k)  float32 coordinates per unit load on every plate DOF [1/N or 1/(N m)]
+    /sigma_ratio (tiles,)        sigma_k+1 / sigma_1 of every tile's weighted far block
 """
 
 from __future__ import annotations
@@ -26,14 +38,18 @@ import os
 from pathlib import Path
 
 import h5py
+import numpy as np
 
 from cosim.bridge.residual import RESIDUAL_VERSION, ResidualInfluence
 from cosim.bridge.residual_lowrank import LOWRANK_VERSION, ResidualLowRank
+from cosim.bridge.residual_tiles import TILES_VERSION, TiledFarField
 
 FORMAT = "cosim-residual"
 FORMAT_VERSION = 1
 LOWRANK_FORMAT = "cosim-residual-lowrank"
 LOWRANK_FORMAT_VERSION = 1
+TILES_FORMAT = "cosim-residual-tiles"
+TILES_FORMAT_VERSION = 1
 
 
 def _write_atomic(path: str | Path, attrs: dict, extra_attrs: dict, datasets: dict) -> Path:
@@ -105,3 +121,37 @@ def read_lowrank(path: str | Path) -> ResidualLowRank:
                                          ("U", "W", "sigma"))
     return ResidualLowRank(U=U, W=W, sigma=sigma, radius=float(attrs.pop("radius")), n_modes=int(attrs.pop("n_modes")),
                            attrs=attrs)
+
+
+def write_tiles(near: ResidualInfluence, far: TiledFarField, path: str | Path) -> Path:
+    """Write a tiled residual (its near field and far field) to ``path`` (atomically).
+
+    ``H``, ``U`` and ``W`` in float32, the precision the run evaluates them in (half the 0.45 GB of the
+    prototype's file in float64, which took 2-5 s to read here): a run from the cache has the bits of a run
+    that built them (float64 -> float32 -> float64 -> float32 rounds once)."""
+    return _write_atomic(path, dict(format=TILES_FORMAT, format_version=TILES_FORMAT_VERSION, tile=float(far.tile),
+                                    rank=int(far.rank), n_modes=far.n_modes, n_nodes=near.n_nodes,
+                                    n_elements=near.n_elements, origin_x=float(far.origin[0]),
+                                    origin_y=float(far.origin[1]), nx=int(far.shape[0]), ny=int(far.shape[1])),
+                         far.attrs,
+                         {"ptr": (near.ptr, "1"), "rows": (near.rows, "1"),
+                          "H": (near.H.astype(np.float32), "m, rad or Pa per N of tyre force"),
+                          "row_tile": (far.row_tile, "1"),
+                          "U": (far.U.astype(np.float32), "m, rad or Pa per unit coordinate"),
+                          "W": (far.W.astype(np.float32), "1/N or 1/(N m)"),
+                          "sigma_ratio": (far.sigma_ratio, "1")})
+
+
+def read_tiles(path: str | Path) -> tuple[ResidualInfluence, TiledFarField]:
+    """Read a tiled residual file: ``(near, far)``; raises ValueError for another format or an older computation."""
+    attrs, (ptr, rows, H, row_tile, U, W, ratio) = _read_checked(
+        Path(path), TILES_FORMAT, TILES_VERSION, "tiled residual", ("ptr", "rows", "H", "row_tile", "U", "W", "sigma_ratio"))
+    tile, rank, n_modes = float(attrs.pop("tile")), int(attrs.pop("rank")), int(attrs.pop("n_modes"))
+    origin = np.array([float(attrs.pop("origin_x")), float(attrs.pop("origin_y"))])
+    shape = (int(attrs.pop("nx")), int(attrs.pop("ny")))
+    near = ResidualInfluence(ptr=ptr, rows=rows, H=H, n_nodes=int(attrs.pop("n_nodes")),
+                             n_elements=int(attrs.pop("n_elements")), radius=float("nan"), n_modes=n_modes,
+                             cutoff_error={}, attrs=dict(attrs))
+    far = TiledFarField(tile=tile, rank=rank, origin=origin, shape=shape, row_tile=row_tile, U=U, W=W,
+                        n_modes=n_modes, sigma_ratio=ratio, attrs=attrs)
+    return near, far

@@ -293,6 +293,10 @@ BRIDGE = Group("bridge", "The modal model of the bridge and its deck mesh.", att
          when="static_correction"),
     Attr("correction_rank", "int", doc="residual modes of the deck-wide far field beyond the radius "
                                        "(bridge.correction_rank; 0: cut off)", when="static_correction, correction_rank > 0"),
+    Attr("correction_tile", "float", "m", "tile side of the block low-rank deck-wide residual "
+         "(bridge.correction_tile; replaces the radius)", when="static_correction, correction_tile > 0"),
+    Attr("correction_tile_rank", "int", doc="basis vectors of the far field per tile (bridge.correction_tile_rank)",
+         when="static_correction, correction_tile > 0"),
     Attr("correction_histories", "str", doc='"exact (no cut-off)": the stored histories get the full residual',
          when="static_correction"),
     Attr("correction_cutoff_error_displacement", "float", "-", "measured largest error of the cut-off residual "

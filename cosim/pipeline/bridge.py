@@ -206,6 +206,36 @@ def lowrank_from_config(cfg, modal: ModalModel, influence, structure_fn, solver_
                    residual_io.write_lowrank)
 
 
+def tiles_key(cfg) -> str:
+    """SHA-256 (hex) of what determines the tiled residual: the model inputs, the tile side and rank, the version."""
+    from cosim.bridge.residual_tiles import TILES_VERSION
+
+    text = json.dumps({"modes": model_inputs(cfg), "tile": float(cfg.correction_tile),
+                       "rank": int(cfg.correction_tile_rank), "version": TILES_VERSION}, sort_keys=True, default=float)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def tiles_from_config(cfg, modal: ModalModel, structure_fn, solver_fn):
+    """The block low-rank residual (:func:`cosim.bridge.residual_tiles.build_tiles`) of ``bridge.correction_tile``
+    and ``bridge.correction_tile_rank``: ``(near, far)``, cached next to the modes as ``MODEL-KEY.tiles-TKEY.h5``.
+
+    ``structure_fn``, ``solver_fn``: ``() -> StructureModel`` / ``() -> StaticSolver``, called only when the
+    cache misses.  Returns None for ``correction_tile = 0`` or a modal-file bridge.
+    """
+    if cfg.model == "modal-file" or not float(cfg.correction_tile) > 0:
+        return None
+    from cosim.bridge import residual_io
+    from cosim.bridge import residual_tiles as rtmod
+
+    path = cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.tiles-{tiles_key(cfg)[:12]}.h5"
+    return _cached(cfg, path, "tiled residual", residual_io.read_tiles,
+                   lambda nf: nf[1].n_modes == modal.n_modes and nf[0].n_nodes == modal.mesh.node_ids.size,
+                   lambda: rtmod.build_tiles(structure_fn(), modal, float(cfg.correction_tile),
+                                             int(cfg.correction_tile_rank), solver=solver_fn(),
+                                             attrs={"modes_key": cache_key(cfg)[:20]}),
+                   lambda nf, p: residual_io.write_tiles(nf[0], nf[1], p))
+
+
 def selected_residual_from_config(cfg, modal: ModalModel, rows, structure_fn, solver_fn) -> np.ndarray:
     """The exact residual of the selected outputs ``rows`` (:func:`cosim.bridge.residual.selected_residual`),
     cached next to the modes as ``MODEL-KEY.selected-HASH.npy`` (same ``bridge.cache`` switch).

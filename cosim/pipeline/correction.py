@@ -67,8 +67,12 @@ def make_correction(scenario: Scenario, modal, nodes: np.ndarray, elements: np.n
 
     rows = selected_rows(modal.mesh, nodes, elements)
     selected = selected_residual_from_config(cfg, modal, rows, structure, solver) if rows.size else None
-    influence = None
-    if scenario.output.deck:
+    influence = tiles = None
+    if scenario.output.deck and float(cfg.correction_tile) > 0:
+        from cosim.pipeline.bridge import tiles_from_config
+
+        influence, tiles = tiles_from_config(cfg, modal, structure, solver)
+    elif scenario.output.deck:
         influence = residual_from_config(cfg, modal, cache.get("structure"), cache.get("solver"))
     lowrank = None
     if influence is not None and int(cfg.correction_rank) > 0:
@@ -78,15 +82,20 @@ def make_correction(scenario: Scenario, modal, nodes: np.ndarray, elements: np.n
         lowrank = lowrank_from_config(cfg, modal, influence, structure, solver)
         if lowrank is not None:
             influence = near_minus_lowrank(influence, lowrank)
-    corr = StaticCorrection(modal.mesh, influence, selected, n_nodes_selected=len(nodes))
+    corr = StaticCorrection(modal.mesh, influence, selected, n_nodes_selected=len(nodes), tiles=tiles)
     corr.lowrank = lowrank  # the far field: extra columns of the deck-wide field (cosim.response.envelope)
     attrs = {"static_correction": True, "correction_radius": float(cfg.correction_radius),
              "correction_histories": "exact (no cut-off)"}
     if lowrank is not None:
         attrs["correction_rank"] = int(lowrank.rank)
+    if tiles is not None:
+        attrs["correction_radius"] = float("nan")  # not used: the near field is the tile neighbourhood
+        attrs["correction_tile"] = float(tiles.tile)
+        attrs["correction_tile_rank"] = int(tiles.rank)
     if influence is not None and math.isfinite(influence.radius):
         attrs["correction_cutoff_error_displacement"] = float(influence.cutoff_error.get("displacement", 0.0))
         attrs["correction_cutoff_error_stress"] = float(influence.cutoff_error.get("stress", 0.0))
     log.info("static correction ready in %.2f s (%d selected outputs, deck-wide: %s)", time.perf_counter() - t0,
-             rows.size, f"radius {influence.radius:g} m" if influence is not None else "off")
+             rows.size, "off" if influence is None else (f"tiles of {tiles.tile:g} m, rank {tiles.rank}"
+                                                          if tiles is not None else f"radius {influence.radius:g} m"))
     return corr, attrs

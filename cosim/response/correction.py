@@ -416,7 +416,7 @@ def pack_influence(influence) -> tuple[np.ndarray, ...]:
     of consecutive output rows."""
     ptr = np.ascontiguousarray(influence.ptr, np.int64)
     rows = np.asarray(influence.rows, np.int64)
-    H = np.asarray(influence.H, np.float64)
+    H = np.asarray(influence.H)  # float64 as built, or float32 from a tiled cache (the same float32 values)
     Ht = np.empty(12 * H.shape[0], np.float32)
     rptr = np.zeros(ptr.size, np.int64)
     starts, lens = [], []
@@ -518,9 +518,13 @@ class StaticCorrection:
         or None.
     n_nodes_selected
         How many of the ``ns`` selected rows are node rows (3 per node; the rest are element rows, 6 each).
+    tiles
+        :class:`~cosim.bridge.residual_tiles.TiledFarField` completing ``influence`` (its near field) for the
+        deck-wide fields (``bridge.correction_tile``), or None.
     """
 
-    def __init__(self, mesh, influence=None, selected: np.ndarray | None = None, n_nodes_selected: int = 0) -> None:
+    def __init__(self, mesh, influence=None, selected: np.ndarray | None = None, n_nodes_selected: int = 0,
+                 tiles=None) -> None:
         self.gx = np.ascontiguousarray(mesh.grid_x, np.float64)
         self.gy = np.ascontiguousarray(mesh.grid_y, np.float64)
         self.x0 = float(self.gx[0])
@@ -532,6 +536,22 @@ class StaticCorrection:
         self.selected = None if selected is None else np.ascontiguousarray(np.transpose(selected, (0, 2, 1)), np.float64)
         self.n_sel = 0 if selected is None else int(self.selected.shape[2])
         self.n_node_rows = int(n_nodes_selected) * 3
+        self.tiles = tiles if influence is not None else None
+        if self.tiles is not None:
+            from cosim.bridge import deck as deckmod
+            from cosim.bridge import fe
+
+            uniq, inv = deckmod.size_groups(mesh)
+            W = np.asarray(tiles.W, np.float32).reshape(tiles.W.shape[0], -1)
+            W[np.abs(W) < 1e-30] = 0.0  # float32 subnormals are slow
+            U = np.asarray(tiles.U, np.float32)
+            U[np.abs(U) < 1e-30] = 0.0
+            # (Cinv, group, enodes, W, U, row_tile, rank, n_tiles) for cosim.response.tile_field
+            self._tile_pack = (np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
+                               np.ascontiguousarray(inv, np.int64),
+                               np.ascontiguousarray(mesh.element_index_nodes, np.int64), np.ascontiguousarray(W),
+                               np.ascontiguousarray(U), np.ascontiguousarray(tiles.row_tile, np.int64),
+                               int(tiles.rank), int(tiles.n_tiles))
         self.seconds = 0.0  # wall time spent in the residual kernels (for the per-step timers)
         self.timers = {"selected": 0.0, "field": 0.0}
 

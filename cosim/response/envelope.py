@@ -82,6 +82,10 @@ class DeckEnvelope:
             from cosim.response.correction import ContactBuffer
 
             self._contacts = ContactBuffer()
+        # tiled far field (bridge.correction_tile): the coordinates of every tile at the buffered steps
+        self.tiles = getattr(self.correction, "tiles", None) if self.correction is not None else None
+        if self.tiles is not None:
+            self._Ct = np.zeros((block, self.tiles.n_tiles * self.tiles.rank), np.float32)
         self.skip = bool(skip)
         self.run = max(2, int(run))
         self._AT = np.ascontiguousarray(self.A.T)  # (m, R) for the bound (block_candidates)
@@ -162,6 +166,8 @@ class DeckEnvelope:
             return
         if self.lowrank is not None:
             self._far_coordinates(k)
+        if self.tiles is not None:
+            self._tile_coordinates(k)
         self.rows_total += k * self.A.shape[0]
         if not self.skip or k == 1:  # one step: the full product (as the buffer's last flush may have)
             self.rows_evaluated += k * self.A.shape[0]
@@ -179,6 +185,7 @@ class DeckEnvelope:
                 residual_run,
                 select_positions,
             )
+            from cosim.response.tile_field import tile_add, tile_bound
 
             s, y, f, offsets = self._contacts.arrays()
             ptr, Ht, rptr, rstart, rlen = corr._pack
@@ -193,6 +200,14 @@ class DeckEnvelope:
                 t1 = time.perf_counter()
                 t_corr += t1 - t0
                 tm["bound"] = tm.get("bound", 0.0) + t1 - t0
+            if self.tiles is not None and ne:
+                t0 = time.perf_counter()
+                tp = corr._tile_pack
+                if tile_bound(tp[4], tp[5], self._Ct, i0, i1, offsets, tp[6], self._extra):
+                    pmax += 1  # one more float32 addition per row: the far field
+                t1 = time.perf_counter()
+                t_corr += t1 - t0
+                tm["tiles"] = tm.get("tiles", 0.0) + t1 - t0
             nc = ek.block_candidates(self._AT, self.Q, i0, i1, self.vmin, self.vmax, self._mark, self._extra,
                                      corr is not None, pmax)
             if nc == 0:
@@ -217,6 +232,12 @@ class DeckEnvelope:
                 t_corr += t2 - t0
                 tm["select"] = tm.get("select", 0.0) + t1 - t0
                 tm["field_sel"] = tm.get("field_sel", 0.0) + t2 - t1
+                if self.tiles is not None:
+                    tp = corr._tile_pack
+                    tile_add(Y, idx, i0, i1, offsets, tp[4], tp[5], self._Ct, tp[6], tp[7])
+                    t3 = time.perf_counter()
+                    t_corr += t3 - t2
+                    tm["tiles"] = tm.get("tiles", 0.0) + t3 - t2
             if ne:
                 self._eslot[self._els[:ne]] = -1
             if dup:  # the residual went to the second copy only (the row's column is the last one given)
@@ -246,6 +267,21 @@ class DeckEnvelope:
         corr.seconds += dt
         corr.timers["field"] += dt
         corr.timers["far"] = corr.timers.get("far", 0.0) + dt
+
+    def _tile_coordinates(self, k: int) -> None:
+        """The coordinates of every tile of the tiled far field at the ``k`` buffered steps into ``_Ct[:k]``."""
+        from cosim.response.tile_field import tile_coefficients
+
+        corr = self.correction
+        t0 = time.perf_counter()
+        s, y, f, offsets = self._contacts.arrays()
+        tp = corr._tile_pack
+        tile_coefficients(s, y, f, offsets, corr.gx, corr.gy, corr.x0, corr.y_mid, tp[0], tp[1], tp[2], tp[3],
+                          self._Ct[:offsets.size - 1])
+        dt = time.perf_counter() - t0
+        corr.seconds += dt
+        corr.timers["field"] += dt
+        corr.timers["tiles"] = corr.timers.get("tiles", 0.0) + dt
 
     def _product(self, i0: int, i1: int, idx: np.ndarray) -> np.ndarray:
         """``Q[i0:i1] @ A[idx].T`` (float32 BLAS-3), with the gathered rows and the result in reused buffers.
@@ -292,6 +328,11 @@ class DeckEnvelope:
         t1 = time.perf_counter()
         s, y, f, offsets = self._contacts.arrays()
         self.correction.add_field(Y, s, y, f, offsets)
+        if self.tiles is not None:
+            from cosim.response.tile_field import tile_add
+
+            tp = self.correction._tile_pack
+            tile_add(Y, np.arange(Y.shape[1], dtype=np.int64), 0, k, offsets, tp[4], tp[5], self._Ct, tp[6], tp[7])
         t2 = time.perf_counter()
         envelope_update(Y, self.T, self.vmin, self.vmax, self.tmin, self.tmax)
         t3 = time.perf_counter()

@@ -80,9 +80,21 @@ class BridgeConfig:
     correction_rank: int = opt(0, "static correction of the deck-wide envelopes: residual modes (rank of the far "
                                "field beyond correction_radius, randomized SVD; 0: none, the residual is cut off)",
                                unit="1", min=0, max=1000)
+    correction_tile: float = opt(0.0, "static correction of the deck-wide envelopes: tile side of the block low-rank "
+                                 "residual (exact from the loads of the 3 x 3 tiles around each output, "
+                                 "correction_tile_rank basis vectors per tile beyond; replaces correction_radius; "
+                                 "0: off)", unit="m", min=0.0)
+    correction_tile_rank: int = opt(40, "correction_tile > 0: basis vectors of the far field per tile", unit="1",
+                                    min=1, max=1000)
 
     def _check(self) -> list[tuple[str, Any, str]]:
         out: list[tuple[str, Any, str]] = []
+        if self.correction_tile > 0 and self.correction_rank > 0:
+            out.append(("correction_rank", self.correction_rank,
+                        "the global far field (correction_rank) and the tiled one (correction_tile) exclude each "
+                        "other; set one of them to 0"))
+        if not math.isfinite(self.correction_tile):
+            out.append(("correction_tile", self.correction_tile, "needs a finite tile side (0: off)"))
         if self.model == "beam" and self.supports and len(self.supports) != len(self.spans) + 1:
             out.append(("supports", self.supports, f"needs one entry per support line ({len(self.spans) + 1})"))
         if self.damping == "rayleigh" and not self.rayleigh_frequencies[0] < self.rayleigh_frequencies[1]:
