@@ -241,3 +241,56 @@ def test_parked_truck_on_the_prototype_within_two_percent() -> None:
     # the displacements too
     w = slice(0, 3 * N, 3)
     assert np.max(np.abs(out[w] - ref[w])) < 0.002 * np.max(np.abs(ref[w]))
+
+
+PLATE_RESUME = """
+format_version = 1
+[run]
+name = "tiles-resume"
+duration = {duration}
+warmup = 0.0
+dt = 0.002
+seed = 3
+checkpoint_every = {every}
+output = "{out}"
+[bridge]
+model = "plate"
+n_modes = 10
+correction_tile = 1.5
+correction_tile_rank = 6
+cache = false
+plate = {{ span = 12.0, width = 6.0, thickness = 0.3, element_size = 0.75 }}
+[road]
+roughness = "average"
+approach_length = 20.0
+[traffic]
+source = "listed"
+lanes = 1
+step = 0.1
+[[traffic.vehicles]]
+model = "heavy_truck"
+speed = 12.0
+enter = 0.0
+position = -4.0
+[output]
+rate = 100.0
+figures = false
+"""
+
+
+@pytest.mark.e2e
+def test_tiled_run_resumed_equals_uninterrupted(tmp_path, monkeypatch) -> None:
+    """A truck crossing the plate with the tiled correction, interrupted after its second checkpoint (0.66 s, taken
+    at the next traffic step, 0.7 s: inside an envelope block of 512 steps, the truck on the deck) and resumed:
+    every dataset equal to the uninterrupted run's."""
+    from test_resume import _interrupted, _run, _scenario, differences
+
+    sc, ref, _ = _scenario(tmp_path, PLATE_RESUME, "ref", every=0.33, duration=2.0)
+    _run(sc, ref)
+    out = tmp_path / "int.h5"
+    step = _interrupted(sc, out, after=2, monkeypatch=monkeypatch)
+    assert step == 350
+    _run(sc, out, resume=True)
+    assert differences(ref, out) == []
+    with h5py.File(ref) as f:
+        assert f["bridge"].attrs["correction_tile"] == 1.5

@@ -537,21 +537,8 @@ class StaticCorrection:
         self.n_sel = 0 if selected is None else int(self.selected.shape[2])
         self.n_node_rows = int(n_nodes_selected) * 3
         self.tiles = tiles if influence is not None else None
-        if self.tiles is not None:
-            from cosim.bridge import deck as deckmod
-            from cosim.bridge import fe
-
-            uniq, inv = deckmod.size_groups(mesh)
-            W = np.asarray(tiles.W, np.float32).reshape(tiles.W.shape[0], -1)
-            W[np.abs(W) < 1e-30] = 0.0  # float32 subnormals are slow
-            U = np.asarray(tiles.U, np.float32)
-            U[np.abs(U) < 1e-30] = 0.0
-            # (Cinv, group, enodes, W, U, row_tile, rank, n_tiles) for cosim.response.tile_field
-            self._tile_pack = (np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
-                               np.ascontiguousarray(inv, np.int64),
-                               np.ascontiguousarray(mesh.element_index_nodes, np.int64), np.ascontiguousarray(W),
-                               np.ascontiguousarray(U), np.ascontiguousarray(tiles.row_tile, np.int64),
-                               int(tiles.rank), int(tiles.n_tiles))
+        if self.tiles is not None:  # (Cinv, group, enodes, W, U, row_tile, rank, n_tiles) for response.tile_field
+            self._tile_pack = tiles.kernel_pack(mesh)
         self.seconds = 0.0  # wall time spent in the residual kernels (for the per-step timers)
         self.timers = {"selected": 0.0, "field": 0.0}
 
