@@ -74,7 +74,17 @@ def space_time_figure(res: Results, out: Path, every: float = 1.0) -> Path:
         ax.set_ylabel("position s [m]")
         ax.set_title(lane_name(lane, lanes), fontsize=10)
         ax.set_ylim(-float(ta[A("approach")]), bridge + float(ta[A("exit")]))
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=3, framealpha=0.9)
+    # one legend for the classes of every lane (the top lane may have none of them); an empty run says so
+    handles: dict = {}
+    for ax in axes[:, 0]:
+        for hnd, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, hnd)
+    if handles:
+        axes[0, 0].legend(list(handles.values()), list(handles), loc="upper right", fontsize=8, ncol=3,
+                          framealpha=0.9)
+    else:
+        axes[0, 0].text(0.5, 0.5, "no vehicle in the recorded time", transform=axes[0, 0].transAxes,
+                        ha="center", va="center", fontsize=9)
     axes[-1, 0].set_xlabel("time t [s] (after warm-up)")
     fig.suptitle("Space-time diagram (grey band: bridge)", fontsize=11)
     fig.tight_layout()
