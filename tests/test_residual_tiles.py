@@ -205,6 +205,11 @@ def test_envelope_through_cosim_run(plate, tmp_path) -> None:
         return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
     assert err(env[0], ref_s) < 2e-6 and err(env[1], ref_s) < 2e-6 and err(env[2], ref_w) < 2e-6
+    from cosim.io.reader import Results
+    from cosim.viz.report import _deck_field_note
+
+    with Results(out) as r:  # the report says how the map was made
+        assert f"block low-rank residual (tiles of {TILE:g} m, {3 * N} basis vectors" in _deck_field_note(r)
 
 
 def test_tiles_and_global_far_field_exclude_each_other() -> None:

@@ -286,6 +286,31 @@ def _source_note(src: str) -> str:
     return f'<p class="note">From the {where}.</p>'
 
 
+def _deck_field_note(res: Results) -> str:
+    """How the deck-wide envelopes took the residual of the truncated modes, and what that is known to cost."""
+    if not res.has("envelopes"):
+        return ""
+    ba = res.bridge_attrs
+    if not ba.get("static_correction", False):
+        text = ("Deck-wide envelopes from the modes only (no static correction): the local slab bending under "
+                "the wheels is not in them.")
+    elif float(ba.get("correction_tile", 0.0) or 0.0) > 0:
+        text = (f"Deck-wide envelopes with the block low-rank residual (tiles of {float(ba['correction_tile']):g} m, "
+                f"{int(ba.get('correction_tile_rank', 0))} basis vectors per tile): on the prototype within 0.5 % of "
+                "the exact envelopes at every element above 10 % of the peak (docs/local_stress.md).")
+    elif not np.isfinite(float(ba.get("correction_radius", np.nan))):
+        text = "Deck-wide envelopes with the full residual of the truncated modes (exact)."
+    else:
+        rank = int(ba.get("correction_rank", 0) or 0)
+        far = f" and {rank} residual modes beyond it" if rank else ""
+        text = (f"Deck-wide envelopes with the residual of the truncated modes within "
+                f"{float(ba['correction_radius']):g} m of each wheel{far}: within a few per cent under the wheels, "
+                "but on the prototype up to about half of a component's peak 2-11 m from them; the representative "
+                "elements' extremes above are exact, and bridge.correction_tile = 4 gives the whole map within "
+                "0.5 % (docs/local_stress.md).")
+    return f'<p class="note">{_e(text)}</p>'
+
+
 def _extremes(res: Results) -> str:
     nodes, elems = node_extremes(res), element_extremes(res)
     if not nodes and not elems:
@@ -431,8 +456,9 @@ def report_html(res: Results, figures: dict[str, Path]) -> str:
         "traffic": _traffic(res, figures),
         "wheels": _wheels(res),
         "extremes": _extremes(res),
-        "displacement": _figure_section(("deck", "displacement"), figures, "deck displacements"),
-        "stress": _figure_section("stress", figures, "deck stresses"),
+        "displacement": _deck_field_note(res) + _figure_section(("deck", "displacement"), figures,
+                                                                  "deck displacements"),
+        "stress": _deck_field_note(res) + _figure_section("stress", figures, "deck stresses"),
         "emtl": _figure_section("emtl", figures, "EMTL"),
         "fatigue": _fatigue(res, figures),
         "figures": _index(figures),
