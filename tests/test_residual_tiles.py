@@ -220,6 +220,36 @@ def test_tiles_and_global_far_field_exclude_each_other() -> None:
                         '[{ model = "heavy_truck", speed = 0.0, lane = 0, position = 10.5 }]')
 
 
+def test_tiles_too_small_for_memory_are_refused_before_the_build(tmp_path) -> None:
+    """Tiles of 1 cm on the 12 m plate would need about 100 GiB: a clear error naming the key, before any solve."""
+    import time
+
+    from cosim.core.errors import ConfigError
+    from cosim.pipeline.run import run_simulation
+
+    sc = _plate_scenario(10, {"correction_tile": "0.01", "cache": "false"},
+                         '[{ model = "heavy_truck", speed = 0.0, lane = 0, position = 10.5 }]')
+    t0 = time.perf_counter()
+    with pytest.raises(ConfigError, match=r"bridge.correction_tile = 0.01: .* GiB to build"):
+        run_simulation(sc, tmp_path / "x.h5", progress=False, figures=False, report=False)
+    assert time.perf_counter() - t0 < 30.0
+
+
+def test_validate_checks_the_tiled_residual_fits(tmp_path, capsys) -> None:
+    """``cosim validate`` refuses tiles of 0.3 m on the prototype (about 26 GiB to build), naming the file, key and
+    value; 4 m passes."""
+    from cosim.cli.main import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[bridge]\ncorrection_tile = 0.3\n")
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: bridge.correction_tile = 0.3:" in err and "GiB to build" in err
+    good = tmp_path / "good.toml"
+    good.write_text("[bridge]\ncorrection_tile = 4.0\n")
+    assert main(["validate", str(good)]) == 0
+
+
 @pytest.mark.slow
 def test_parked_truck_on_the_prototype_within_two_percent() -> None:
     """Parked heavy truck on the prototype's main span (front axle at x = 36.85 m on the deck centreline),

@@ -202,6 +202,20 @@ def svd_weights(mesh: deckmod.DeckMesh, R: np.ndarray) -> tuple[np.ndarray, np.n
     return row_w, np.tile(big / big[0], N)
 
 
+def build_bytes(mesh: deckmod.DeckMesh, tile: float, rank: int) -> float:
+    """Estimate of the memory [bytes] :func:`build_tiles` needs for ``mesh`` (float64 while building): the full
+    residual, the far field's coordinates of every tile and the near field (rows of the 3 x 3 tiles around
+    an element, bounded by every row)."""
+    N, E = mesh.node_ids.size, mesh.element_ids.size
+    R = 3 * N + 6 * E
+    _, shape = tile_grid(mesh, tile)
+    span = np.ptp(mesh.node_xyz[:, :2], axis=0)
+    area = max(float(span[0] * span[1]), 1e-9)
+    reach = min(3.0 * tile + float(np.max(np.hypot(*mesh.element_size.T))), float(np.hypot(*span)) + 3.0 * tile)
+    near_rows = min(float(R), R * min(1.0, min(reach, span[0] + tile) * min(reach, span[1] + tile) / area))
+    return 8.0 * (R * 3 * N + 3 * N * shape[0] * shape[1] * rank + E * 12 * near_rows)
+
+
 def _check(tile: float, rank: int) -> None:
     if not (np.isfinite(tile) and tile > 0) or rank < 1:
         raise ValueError(f"tiles need a finite side > 0 and a rank >= 1 (got {tile}, {rank})")

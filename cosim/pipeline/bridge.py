@@ -206,6 +206,11 @@ def lowrank_from_config(cfg, modal: ModalModel, influence, structure_fn, solver_
                    residual_io.write_lowrank)
 
 
+TILES_MEMORY_LIMIT = 8 * 2**30
+"""Largest estimated memory [bytes] of building a tiled residual before a run refuses it (a clear error
+instead of an out-of-memory kill after the static solves)."""
+
+
 def tiles_key(cfg) -> str:
     """SHA-256 (hex) of what determines the tiled residual: the model inputs, the tile side and rank, the version."""
     from cosim.bridge.residual_tiles import TILES_VERSION
@@ -213,6 +218,22 @@ def tiles_key(cfg) -> str:
     text = json.dumps({"modes": model_inputs(cfg), "tile": float(cfg.correction_tile),
                        "rank": int(cfg.correction_tile_rank), "version": TILES_VERSION}, sort_keys=True, default=float)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_tiles_memory(cfg, mesh, source=None) -> None:
+    """ConfigError when building the tiled residual of ``bridge.correction_tile`` on ``mesh`` would need more
+    than :data:`TILES_MEMORY_LIMIT` (estimated by :func:`cosim.bridge.residual_tiles.build_bytes`)."""
+    from cosim.bridge.residual_tiles import build_bytes
+    from cosim.core.errors import ConfigError
+
+    if not float(cfg.correction_tile) > 0:
+        return
+    need = build_bytes(mesh, float(cfg.correction_tile), int(cfg.correction_tile_rank))
+    if need > TILES_MEMORY_LIMIT:
+        raise ConfigError(source, "bridge.correction_tile", cfg.correction_tile,
+                          f"{need / 2**30:.1f} GiB to build the tiled residual of this deck with rank "
+                          f"{int(cfg.correction_tile_rank)} (limit {TILES_MEMORY_LIMIT / 2**30:.0f} GiB): take larger "
+                          "tiles (4 m on the prototype needs about 1.1 GiB) or a smaller correction_tile_rank")
 
 
 def tiles_from_config(cfg, modal: ModalModel, structure_fn, solver_fn):
@@ -227,6 +248,7 @@ def tiles_from_config(cfg, modal: ModalModel, structure_fn, solver_fn):
     from cosim.bridge import residual_io
     from cosim.bridge import residual_tiles as rtmod
 
+    check_tiles_memory(cfg, modal.mesh)
     path = cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.tiles-{tiles_key(cfg)[:12]}.h5"
     return _cached(cfg, path, "tiled residual", residual_io.read_tiles,
                    lambda nf: nf[1].n_modes == modal.n_modes and nf[0].n_nodes == modal.mesh.node_ids.size,

@@ -252,9 +252,15 @@ def deck_mesh(scenario: Scenario):
 
 
 def validate_outputs(scenario: Scenario) -> None:
-    """The checks of :func:`prepare` that need the bridge's mesh but not its modes: output ids exist,
-    listed vehicles can be built."""
-    check_output_ids(scenario, deck_mesh(scenario))
+    """The checks of :func:`prepare` that need the bridge's mesh but not its modes: output ids exist, the
+    tiled residual (``bridge.correction_tile``) fits in memory, listed vehicles can be built."""
+    mesh = deck_mesh(scenario)
+    check_output_ids(scenario, mesh)
+    cfg = scenario.bridge
+    if scenario.output.deck and cfg.static_correction and cfg.model != "modal-file":
+        from cosim.pipeline.bridge import check_tiles_memory
+
+        check_tiles_memory(cfg, mesh, scenario.source)
     for v in scenario.traffic.vehicles:
         vehicle_model(v)
 
