@@ -130,7 +130,7 @@ def test_kernels_against_the_reference(plate) -> None:
     mesh = st.mesh
     near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
     corr = StaticCorrection(mesh, near, tiles=far)
-    cinv, group, enodes, W, U, row_tile, k, n_tiles = corr._tile_pack
+    cinv, group, enodes, W, U, row_tile, k, n_tiles, trows, tptr, UabsT = corr._tile_pack
     _, contacts = _crossing(mesh, 60)
     part = contacts[20:60]
     s = np.concatenate([c[0] for c in part])
@@ -144,7 +144,7 @@ def test_kernels_against_the_reference(plate) -> None:
     Y = np.zeros((nb, R), np.float32)
     tf.tile_add(Y, np.arange(R, dtype=np.int64), 0, nb, offsets, U, row_tile, C, k, n_tiles)
     extra = np.zeros(R)
-    assert tf.tile_bound(U, row_tile, C, 0, nb, offsets, k, extra)
+    assert tf.tile_bound(trows, tptr, UabsT, C, 0, nb, offsets, k, extra)
     for b in range(nb):
         xb = part[b][0] + mesh.grid_x[0]
         yb = part[b][1] + 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])

@@ -101,18 +101,23 @@ class TiledFarField:
 
     def kernel_pack(self, mesh: deckmod.DeckMesh) -> tuple:
         """The arrays of the run's kernels (:mod:`cosim.response.tile_field`): ``(Cinv, group, enodes, W, U,
-        row_tile, rank, n_tiles)`` with ``Cinv`` (G, 12, 12) the ACM ``C^-1`` of every element size group,
-        ``group`` (E,) the element's, ``enodes`` (E, 4) its corners, ``W`` (3 N, n_tiles k) and ``U`` (R, k) in
-        float32 (subnormals flushed: they make the arithmetic slow)."""
+        row_tile, rank, n_tiles, trows, tptr, UabsT)`` with ``Cinv`` (G, 12, 12) the ACM ``C^-1`` of every element
+        size group, ``group`` (E,) the element's, ``enodes`` (E, 4) its corners, ``W`` (3 N, n_tiles k) and ``U``
+        (R, k) in float32 (subnormals flushed: they make the arithmetic slow); for the bound, the rows tile by
+        tile (``trows``, tile ``T`` at ``tptr[T]:tptr[T + 1]``) and ``|U|`` of them in float64, (k, R)."""
         uniq, inv = deckmod.size_groups(mesh)
         W = np.array(self.W, np.float32).reshape(self.W.shape[0], -1)
         W[np.abs(W) < 1e-30] = 0.0
         U = np.array(self.U, np.float32)
         U[np.abs(U) < 1e-30] = 0.0
+        trows = np.argsort(self.row_tile, kind="stable").astype(np.int64)  # rows tile by tile
+        tptr = np.zeros(self.n_tiles + 1, np.int64)
+        np.cumsum(np.bincount(self.row_tile, minlength=self.n_tiles), out=tptr[1:])
+        UabsT = np.ascontiguousarray(np.abs(U[trows].astype(np.float64)).T)  # (k, R), columns in trows order
         return (np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
                 np.ascontiguousarray(inv, np.int64), np.ascontiguousarray(mesh.element_index_nodes, np.int64),
                 np.ascontiguousarray(W), np.ascontiguousarray(U), np.ascontiguousarray(self.row_tile, np.int64),
-                int(self.rank), int(self.n_tiles))
+                int(self.rank), int(self.n_tiles), trows, tptr, UabsT)
 
     def truncated(self, rank: int) -> TiledFarField:
         """The far field with the first ``rank`` basis vectors of every tile (that of a build with ``rank``)."""

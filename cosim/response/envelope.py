@@ -203,7 +203,7 @@ class DeckEnvelope:
             if self.tiles is not None and ne:
                 t0 = time.perf_counter()
                 tp = corr._tile_pack
-                if tile_bound(tp[4], tp[5], self._Ct, i0, i1, offsets, tp[6], self._extra):
+                if tile_bound(tp[8], tp[9], tp[10], self._Ct, i0, i1, offsets, tp[6], self._extra):
                     pmax += 1  # one more float32 addition per row: the far field
                 t1 = time.perf_counter()
                 t_corr += t1 - t0

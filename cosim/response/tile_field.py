@@ -104,12 +104,14 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
 
 
 @njit(cache=True, nogil=True)
-def tile_bound(U, row_tile, C, i0, i1, offsets, k, extra):
+def tile_bound(trows, tptr, UabsT, C, i0, i1, offsets, k, extra):
     """Add to ``extra`` (R,) the bound of the far field of every row over the steps ``i0 .. i1 - 1``.
 
     ``sum_p |U[r, p]| max_t |C[t, T(r) k + p]|`` over the steps with contacts, times ``(1 + 1.01 gamma_k)
-    (1 + 1e-12)``: the float32 inner product :func:`tile_add` computes is within that of zero.
-    Returns False (nothing added) when no step of the run has a contact.
+    (1 + 1e-12)``: the float32 inner product :func:`tile_add` computes is within that of zero (the float64
+    rounding of the bound itself, ``k`` terms, is far inside the ``1e-12``).  The rows are taken tile by tile
+    (``trows``, ``tptr``; ``UabsT`` (k, R) their ``|U|`` in that order), the sum over ``p`` vectorised over the
+    tile's rows.  Returns False (nothing added) when no step of the run has a contact.
     """
     width = C.shape[1]
     cmax = np.zeros(width)
@@ -125,21 +127,28 @@ def tile_bound(U, row_tile, C, i0, i1, offsets, k, extra):
         return False
     u = 2.0 ** -24
     grow = (1.0 + 1.01 * k * u / (1.0 - k * u)) * (1.0 + 1e-12)
-    for r in range(U.shape[0]):
-        base = row_tile[r] * k
-        Ur = U[r]
-        a0 = a1 = a2 = a3 = 0.0  # four partial sums (their float64 rounding is in the 1e-12 of grow)
-        p = 0
-        while p + 4 <= k:
-            a0 += abs(np.float64(Ur[p])) * cmax[base + p]
-            a1 += abs(np.float64(Ur[p + 1])) * cmax[base + p + 1]
-            a2 += abs(np.float64(Ur[p + 2])) * cmax[base + p + 2]
-            a3 += abs(np.float64(Ur[p + 3])) * cmax[base + p + 3]
-            p += 4
-        while p < k:
-            a0 += abs(np.float64(Ur[p])) * cmax[base + p]
-            p += 1
-        extra[r] += ((a0 + a1) + (a2 + a3)) * grow
+    n_tiles = tptr.shape[0] - 1
+    nmax = 0
+    for T in range(n_tiles):
+        nmax = max(nmax, tptr[T + 1] - tptr[T])
+    acc = np.empty(max(nmax, 1))
+    for T in range(n_tiles):
+        a0, a1 = tptr[T], tptr[T + 1]
+        m = a1 - a0
+        if m == 0:
+            continue
+        for q in range(m):
+            acc[q] = 0.0
+        base = T * k
+        for p in range(k):
+            cp = cmax[base + p]
+            if cp == 0.0:
+                continue
+            Up = UabsT[p, a0:a1]
+            for q in range(m):
+                acc[q] += Up[q] * cp
+        for q in range(m):
+            extra[trows[a0 + q]] += acc[q] * grow
     return True
 
 
