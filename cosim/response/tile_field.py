@@ -7,7 +7,7 @@ In a run it is added to the float32 deck fields after the near field
 candidate rows of the skipping envelope, so both give the same bits:
 
 * :func:`tile_coefficients`: ``c`` of every tile at every buffered step (float32), the contacts of a
-  block grouped by deck element so that the element's 12 rows of ``W`` are read once per block;
+  block grouped by deck element so that the element's 12 rows of ``W`` are gathered once per block;
 * :func:`tile_bound`: ``sum_p |U_rp| max_t |c_Tp|`` of every row over a run of steps, times the
   rounding headroom of a float32 inner product of ``k`` terms (Higham, *Accuracy and Stability of
   Numerical Algorithms*, 2nd ed., 2002, eq. 3.5), added to the residual bound of the skipping envelope
@@ -81,26 +81,26 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
         order[fill[el[i]]] = i
         fill[el[i]] += 1
     width = W.shape[1]
-    v = np.empty(12, np.float32)
+    Wl = np.empty((12, width), np.float32)  # the element's 12 rows of W, contiguous (read once per element)
     for e in range(E):
         a0, a1 = count[e], count[e + 1]
         if a0 == a1:
             continue
-        n0, n1, n2, n3 = 3 * enodes[e, 0], 3 * enodes[e, 1], 3 * enodes[e, 2], 3 * enodes[e, 3]
-        W0, W1, W2, W3, W4, W5 = W[n0], W[n0 + 1], W[n0 + 2], W[n1], W[n1 + 1], W[n1 + 2]
-        W6, W7, W8, W9, W10, W11 = W[n2], W[n2 + 1], W[n2 + 2], W[n3], W[n3 + 1], W[n3 + 2]
+        for a in range(4):
+            for d in range(3):
+                Wl[3 * a + d, :] = W[3 * enodes[e, a] + d]
+        W0, W1, W2, W3, W4, W5 = Wl[0], Wl[1], Wl[2], Wl[3], Wl[4], Wl[5]
+        W6, W7, W8, W9, W10, W11 = Wl[6], Wl[7], Wl[8], Wl[9], Wl[10], Wl[11]
         for q in range(a0, a1):
             i = order[q]
-            for j in range(12):
-                v[j] = np.float32(g[i, j])
-            v0, v1, v2, v3, v4, v5 = v[0], v[1], v[2], v[3], v[4], v[5]
-            v6, v7, v8, v9, v10, v11 = v[6], v[7], v[8], v[9], v[10], v[11]
+            gi = g[i]
+            v0, v1, v2, v3 = np.float32(gi[0]), np.float32(gi[1]), np.float32(gi[2]), np.float32(gi[3])
+            v4, v5, v6, v7 = np.float32(gi[4]), np.float32(gi[5]), np.float32(gi[6]), np.float32(gi[7])
+            v8, v9, v10, v11 = np.float32(gi[8]), np.float32(gi[9]), np.float32(gi[10]), np.float32(gi[11])
             Cb = C[step[i]]
-            # two passes of six terms (LLVM vectorises a loop over at most eight arrays it must check for overlap)
             for c in range(width):
-                Cb[c] += v0 * W0[c] + v1 * W1[c] + v2 * W2[c] + v3 * W3[c] + v4 * W4[c] + v5 * W5[c]
-            for c in range(width):
-                Cb[c] += v6 * W6[c] + v7 * W7[c] + v8 * W8[c] + v9 * W9[c] + v10 * W10[c] + v11 * W11[c]
+                Cb[c] += (v0 * W0[c] + v1 * W1[c] + v2 * W2[c] + v3 * W3[c] + v4 * W4[c] + v5 * W5[c]
+                          + v6 * W6[c] + v7 * W7[c] + v8 * W8[c] + v9 * W9[c] + v10 * W10[c] + v11 * W11[c])
 
 
 @njit(cache=True, nogil=True)
