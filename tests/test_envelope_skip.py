@@ -125,6 +125,44 @@ def _fill(env: DeckEnvelope, t: np.ndarray, Q: np.ndarray, contacts, seed: int) 
     env.flush()
 
 
+def _crossing(mesh, n: int):
+    """Times (n,) and on-deck contacts of ``n`` steps of a four-wheel load crossing the plate at 8 m/s (16 m over
+    the 12 m plate) with a varying force."""
+    t = 0.002 * np.arange(n)
+    length = float(mesh.grid_x[-1] - mesh.grid_x[0])
+    base_x = np.array([0.0, -1.3, -5.0, -6.3])
+    base_y = np.array([-0.9, 0.9, -0.9, 0.9])
+    rng = np.random.default_rng(9)
+    contacts = []
+    for k in range(n):
+        s = base_x + 8.0 * t[k] + 3.0
+        on = (s >= 0.0) & (s <= length)
+        f = 5e4 * (1 + 0.2 * np.sin(2 * math.pi * 3.0 * t[k] + np.arange(4))) * (1 + 0.01 * rng.standard_normal(4))
+        contacts.append((s[on], base_y[on], f[on]))
+    return t, contacts
+
+
+def skip_equals_full(mm, corr, n: int = 2000) -> DeckEnvelope:
+    """Envelopes with and without skipping under :func:`_crossing` with the static correction ``corr``: asserts
+    the same bits (values and times) and returns the skipping one."""
+    t, contacts = _crossing(corr_mesh(corr), n)
+    Q = _modal_history(mm, n, 5)
+    full = DeckEnvelope(mm, block=512, correction=corr, skip=False)
+    fast = DeckEnvelope(mm, block=512, correction=corr, skip=True, run=40)
+    _fill(full, t, Q, contacts, 4)
+    _fill(fast, t, Q, contacts, 4)
+    for a in ("vmin", "vmax", "tmin", "tmax"):
+        assert np.array_equal(getattr(full, a), getattr(fast, a)), a
+    return fast
+
+
+def corr_mesh(corr):
+    """The deck grid of a StaticCorrection as the few attributes :func:`_crossing` reads."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(grid_x=corr.gx, grid_y=corr.gy)
+
+
 def _modal_history(mm, n: int, seed: int) -> np.ndarray:
     """Modal coordinates of a passing load: a growing, then decaying vibration about a static part (the
     envelopes stop growing after the first second)."""
@@ -165,26 +203,10 @@ def test_skipping_envelope_with_the_static_correction(plate) -> None:
     mesh = st.mesh
     inf = rmod.build_residual(st, mm, radius=rmod.DEFAULT_RADIUS)
     corr = StaticCorrection(mesh, inf)
-    n = 2000
-    t = 0.002 * np.arange(n)
-    Q = _modal_history(mm, n, 5)
-    length = float(mesh.grid_x[-1] - mesh.grid_x[0])
-    base_x = np.array([0.0, -1.3, -5.0, -6.3])
-    base_y = np.array([-0.9, 0.9, -0.9, 0.9])
-    rng = np.random.default_rng(9)
-    contacts = []
-    for k in range(n):
-        s = base_x + 8.0 * t[k] + 3.0  # 8 m/s: 16 m over the 12 m plate
-        on = (s >= 0.0) & (s <= length)
-        f = 5e4 * (1 + 0.2 * np.sin(2 * math.pi * 3.0 * t[k] + np.arange(4))) * (1 + 0.01 * rng.standard_normal(4))
-        contacts.append((s[on], base_y[on], f[on]))
-    full = DeckEnvelope(mm, block=512, correction=corr, skip=False)
-    fast = DeckEnvelope(mm, block=512, correction=corr, skip=True, run=40)
-    _fill(full, t, Q, contacts, 4)
-    _fill(fast, t, Q, contacts, 4)
-    for a in ("vmin", "vmax", "tmin", "tmax"):
-        assert np.array_equal(getattr(full, a), getattr(fast, a)), a
+    fast = skip_equals_full(mm, corr)
     assert fast.rows_evaluated < 0.4 * fast.rows_total  # measured 0.23
+    t = _crossing(mesh, 2000)[0]
+    Q = _modal_history(mm, 2000, 5)
     # the residual changed the envelopes (the test exercises it)
     plain = DeckEnvelope(mm, block=512, skip=True)
     _fill(plain, t, Q, None, 4)

@@ -182,9 +182,21 @@ def test_envelope_with_far_field_through_cosim_run(tmp_path) -> None:
         out = run_simulation(sc, tmp_path / f"r{rank}.h5", progress=False, figures=False, report=False)
         with h5py.File(out) as f:
             assert f["bridge"].attrs.get("correction_rank", 0) == rank
-            force = f["vehicles/contact_force"][-1, 0]
-            env[rank] = (f["envelopes/stress_max"][...], f["envelopes/stress_min"][...],
-                         f["envelopes/displacement_min"][:, 0])
+        env[rank] = parked_envelope_errors(out, st, solver)
+    assert env[3 * N][0] < 2e-6 and env[3 * N][1] < 2e-6 and env[3 * N][2] < 2e-6
+    assert env[0][0] > 0.01
+    assert math.isfinite(env[0][2])
+
+
+def parked_envelope_errors(out, st, solver) -> tuple[float, float, float]:
+    """Largest error / peak of the stress max, stress min and vertical displacement min envelopes of a run with
+    the heavy truck parked at 10.5 m, 0.3 m off the centreline of the plate ``st``, against the direct static
+    solve under the tyre forces the run stored."""
+    mesh = st.mesh
+    N = mesh.node_ids.size
+    with h5py.File(out) as f:
+        force = f["vehicles/contact_force"][-1, 0]
+        env = (f["envelopes/stress_max"][...], f["envelopes/stress_min"][...], f["envelopes/displacement_min"][:, 0])
     vm = vehicle_model("heavy_truck")
     x, y, _ = truck_wheels(10.5 + float(np.min(vm.wheel_x)), 0.3, mesh)
     ref = rmod.static_deck_response(st, x, y, force, solver)
@@ -193,10 +205,19 @@ def test_envelope_with_far_field_through_cosim_run(tmp_path) -> None:
     def err(a, b):
         return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
-    assert err(env[3 * N][0], ref_s) < 2e-6 and err(env[3 * N][1], ref_s) < 2e-6
-    assert err(env[3 * N][2], ref_w) < 2e-6
-    assert err(env[0][0], ref_s) > 0.01
-    assert math.isfinite(err(env[0][2], ref_w))
+    return err(env[0], ref_s), err(env[1], ref_s), err(env[2], ref_w)
+
+
+def prototype_static():
+    """The prototype's 30 modes, its assembled structure and a factorisation of it: ``(modal, structure, solver)``."""
+    from conftest import ROOT
+
+    from cosim.pipeline.bridge import build_structure, modal_model_from_config
+    from cosim.scenario.loading import load_scenario
+
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", [])
+    st = build_structure(sc.bridge)
+    return modal_model_from_config(sc.bridge), st, rmod.StaticSolver(st)
 
 
 @pytest.mark.slow
@@ -206,15 +227,7 @@ def test_far_field_on_the_prototype() -> None:
     the radius.  Measured (docs/local_stress.md, sweep): largest stress error / component peak 47.6 % with
     the cut-off alone, 36.3 / 35.8 / 28.5 / 14.4 % with 10 / 20 / 40 / 80 residual modes; relative to the
     local value at the elements above 10 % of the peak 244 % -> 66 % (r = 80): the issue's 2 % is NOT met."""
-    from conftest import ROOT
-
-    from cosim.pipeline.bridge import build_structure, modal_model_from_config
-    from cosim.scenario.loading import load_scenario
-
-    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", [])
-    mm = modal_model_from_config(sc.bridge)
-    st = build_structure(sc.bridge)
-    solver = rmod.StaticSolver(st)
+    mm, st, solver = prototype_static()
     mesh = st.mesh
     N, E = mesh.node_ids.size, mesh.element_ids.size
     cut = rmod.build_residual(st, mm, radius=2.5, solver=solver)

@@ -18,8 +18,12 @@ import math
 import h5py
 import numpy as np
 import pytest
-from test_envelope_skip import _fill, _modal_history
-from test_residual_lowrank import stress_errors
+from test_envelope_skip import _crossing, skip_equals_full
+from test_residual_lowrank import (
+    parked_envelope_errors,
+    prototype_static,
+    stress_errors,
+)
 from test_static_correction import (
     PLATE,
     _plate_scenario,
@@ -33,8 +37,6 @@ from cosim.bridge import residual as rmod
 from cosim.bridge import residual_tiles as rt
 from cosim.bridge.residual_io import read_tiles, write_tiles
 from cosim.response.correction import StaticCorrection
-from cosim.response.envelope import DeckEnvelope
-from cosim.vehicles.models import vehicle_model
 
 pytestmark = pytest.mark.verification
 
@@ -105,22 +107,6 @@ def test_file_round_trip(plate, tmp_path) -> None:
     np.testing.assert_array_equal(n2.H, near.H.astype(np.float32))
 
 
-def _crossing(mesh, n: int):
-    """Contacts of a four-wheel load crossing the plate at 8 m/s with a varying force."""
-    t = 0.002 * np.arange(n)
-    length = float(mesh.grid_x[-1] - mesh.grid_x[0])
-    base_x = np.array([0.0, -1.3, -5.0, -6.3])
-    base_y = np.array([-0.9, 0.9, -0.9, 0.9])
-    rng = np.random.default_rng(9)
-    contacts = []
-    for k in range(n):
-        s = base_x + 8.0 * t[k] + 3.0
-        on = (s >= 0.0) & (s <= length)
-        f = 5e4 * (1 + 0.2 * np.sin(2 * math.pi * 3.0 * t[k] + np.arange(4))) * (1 + 0.01 * rng.standard_normal(4))
-        contacts.append((s[on], base_y[on], f[on]))
-    return t, contacts
-
-
 def test_kernels_against_the_reference(plate) -> None:
     """Compiled coefficients and far field of a block of steps = the numpy reference (float32 accuracy), and the
     bound of the skipping envelope contains the computed far field of every row at every step."""
@@ -161,19 +147,9 @@ def test_skipping_envelope_with_the_tiled_far_field(plate) -> None:
     st, mm, solver = plate
     mesh = st.mesh
     near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
-    corr = StaticCorrection(mesh, near, tiles=far)
-    n = 2000
-    t, contacts = _crossing(mesh, n)
-    Q = _modal_history(mm, n, 5)
-    full = DeckEnvelope(mm, block=512, correction=corr, skip=False)
-    fast = DeckEnvelope(mm, block=512, correction=corr, skip=True, run=40)
-    _fill(full, t, Q, contacts, 4)
-    _fill(fast, t, Q, contacts, 4)
-    for a in ("vmin", "vmax", "tmin", "tmax"):
-        assert np.array_equal(getattr(full, a), getattr(fast, a)), a
+    fast = skip_equals_full(mm, StaticCorrection(mesh, near, tiles=far))
     assert fast.rows_evaluated < 0.6 * fast.rows_total
-    near_only = DeckEnvelope(mm, block=512, correction=StaticCorrection(mesh, near), skip=True, run=40)
-    _fill(near_only, t, Q, contacts, 4)
+    near_only = skip_equals_full(mm, StaticCorrection(mesh, near))
     assert not np.array_equal(near_only.vmax, fast.vmax)
 
 
@@ -194,17 +170,7 @@ def test_envelope_through_cosim_run(plate, tmp_path) -> None:
         b = f["bridge"].attrs
         assert b["correction_tile"] == TILE and b["correction_tile_rank"] == 3 * N
         assert math.isnan(b["correction_radius"])
-        force = f["vehicles/contact_force"][-1, 0]
-        env = (f["envelopes/stress_max"][...], f["envelopes/stress_min"][...], f["envelopes/displacement_min"][:, 0])
-    vm = vehicle_model("heavy_truck")
-    x, y, _ = truck_wheels(10.5 + float(np.min(vm.wheel_x)), 0.3, mesh)
-    ref = rmod.static_deck_response(st, x, y, force, solver)
-    ref_s, ref_w = ref[3 * N:].reshape(-1, 2, 3), ref[0:3 * N:3]
-
-    def err(a, b):
-        return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
-
-    assert err(env[0], ref_s) < 2e-6 and err(env[1], ref_s) < 2e-6 and err(env[2], ref_w) < 2e-6
+    assert max(parked_envelope_errors(out, st, solver)) < 2e-6
     from cosim.io.reader import Results
     from cosim.viz.report import _deck_field_note
 
@@ -256,15 +222,7 @@ def test_parked_truck_on_the_prototype_within_two_percent() -> None:
     30 modes, tiles of 4 m with the default rank 40, against the direct static FE solve: largest stress error
     0.17 % of the component's peak, 0.47 % of the local value at the elements stressed above 10 % of the peak
     (measured; the cut-off radius alone: 47.6 % and 244 %)."""
-    from conftest import ROOT
-
-    from cosim.pipeline.bridge import build_structure, modal_model_from_config
-    from cosim.scenario.loading import load_scenario
-
-    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", [])
-    mm = modal_model_from_config(sc.bridge)
-    st = build_structure(sc.bridge)
-    solver = rmod.StaticSolver(st)
+    mm, st, solver = prototype_static()
     mesh = st.mesh
     N, E = mesh.node_ids.size, mesh.element_ids.size
     near, far = rt.build_tiles(st, mm, 4.0, rt.DEFAULT_TILE_RANK, solver=solver)
