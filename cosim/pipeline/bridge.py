@@ -134,6 +134,8 @@ def _cached(cfg, path: Path, what: str, read, fits, build, write):
             log.warning("ignoring %s cache %s: made for other modes", what, path)
         except (OSError, ValueError, KeyError) as exc:
             log.warning("ignoring unreadable %s cache %s: %s", what, path, exc)
+    log.info("building the %s%s (once; about a minute on the prototype for the deck-wide ones)", what,
+             f", to be cached as {path}" if cfg.cache else "")
     value = build()
     if cfg.cache:
         try:
