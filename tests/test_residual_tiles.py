@@ -116,7 +116,8 @@ def test_kernels_against_the_reference(plate) -> None:
     mesh = st.mesh
     near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
     corr = StaticCorrection(mesh, near, tiles=far)
-    cinv, group, enodes, W, U, row_tile, k, n_tiles, trows, tptr, UabsT = corr._tile_pack
+    tp = corr._tile_pack
+    k, n_tiles = tp.rank, tp.n_tiles
     _, contacts = _crossing(mesh, 60)
     part = contacts[20:60]
     s = np.concatenate([c[0] for c in part])
@@ -125,12 +126,13 @@ def test_kernels_against_the_reference(plate) -> None:
     offsets = np.concatenate([[0], np.cumsum([len(c[0]) for c in part])]).astype(np.int64)
     nb = len(part)
     C = np.empty((nb, n_tiles * k), np.float32)
-    tf.tile_coefficients(s, y, f, offsets, corr.gx, corr.gy, corr.x0, corr.y_mid, cinv, group, enodes, W, C)
+    tf.tile_coefficients(s, y, f, offsets, corr.gx, corr.gy, corr.x0, corr.y_mid, tp.Cinv, tp.group, tp.enodes,
+                         tp.W, C)
     R = near.n_rows
     Y = np.zeros((nb, R), np.float32)
-    tf.tile_add(Y, np.arange(R, dtype=np.int64), 0, nb, offsets, U, row_tile, C, k, n_tiles)
+    tf.tile_add(Y, np.arange(R, dtype=np.int64), 0, nb, offsets, tp.U, tp.row_tile, C, k, n_tiles)
     extra = np.zeros(R)
-    assert tf.tile_bound(trows, tptr, UabsT, C, 0, nb, offsets, k, extra)
+    assert tf.tile_bound(tp.trows, tp.tptr, tp.UabsT, C, 0, nb, offsets, k, extra)
     for b in range(nb):
         xb = part[b][0] + mesh.grid_x[0]
         yb = part[b][1] + 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])

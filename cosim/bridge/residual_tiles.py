@@ -39,6 +39,7 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,6 +53,22 @@ TILES_VERSION = "tiles-1"
 """Version of the computation (part of the cache key)."""
 DEFAULT_TILE_RANK = 40
 """Default basis vectors per tile (``bridge.correction_tile_rank``; docs/local_stress.md for the error)."""
+
+
+class TilePack(NamedTuple):
+    """The arrays of the run's kernels (:mod:`cosim.response.tile_field`), from :meth:`TiledFarField.kernel_pack`."""
+
+    Cinv: np.ndarray  # (G, 12, 12) ACM C^-1 of every element size group
+    group: np.ndarray  # (E,) int64 the element's size group
+    enodes: np.ndarray  # (E, 4) int64 corner nodes
+    W: np.ndarray  # (3 N, n_tiles k) float32 coordinates per unit load on every plate DOF
+    U: np.ndarray  # (R, k) float32 basis row of every output row
+    row_tile: np.ndarray  # (R,) int64
+    rank: int
+    n_tiles: int
+    trows: np.ndarray  # (R,) int64 the rows tile by tile
+    tptr: np.ndarray  # (n_tiles + 1,) int64 tile T has trows[tptr[T]:tptr[T + 1]]
+    UabsT: np.ndarray  # (k, R) float64 |U| of the rows in trows order
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,12 +116,9 @@ class TiledFarField:
         """Number of tiles (nx ny)."""
         return int(self.shape[0] * self.shape[1])
 
-    def kernel_pack(self, mesh: deckmod.DeckMesh) -> tuple:
-        """The arrays of the run's kernels (:mod:`cosim.response.tile_field`): ``(Cinv, group, enodes, W, U,
-        row_tile, rank, n_tiles, trows, tptr, UabsT)`` with ``Cinv`` (G, 12, 12) the ACM ``C^-1`` of every element
-        size group, ``group`` (E,) the element's, ``enodes`` (E, 4) its corners, ``W`` (3 N, n_tiles k) and ``U``
-        (R, k) in float32 (subnormals flushed: they make the arithmetic slow); for the bound, the rows tile by
-        tile (``trows``, tile ``T`` at ``tptr[T]:tptr[T + 1]``) and ``|U|`` of them in float64, (k, R)."""
+    def kernel_pack(self, mesh: deckmod.DeckMesh) -> TilePack:
+        """The arrays of the run's kernels (:class:`TilePack`): ``W`` and ``U`` in float32 (subnormals flushed:
+        they make the arithmetic slow); for the bound, the rows tile by tile and their ``|U|`` in float64."""
         uniq, inv = deckmod.size_groups(mesh)
         W = np.array(self.W, np.float32).reshape(self.W.shape[0], -1)
         W[np.abs(W) < 1e-30] = 0.0
@@ -114,10 +128,10 @@ class TiledFarField:
         tptr = np.zeros(self.n_tiles + 1, np.int64)
         np.cumsum(np.bincount(self.row_tile, minlength=self.n_tiles), out=tptr[1:])
         UabsT = np.ascontiguousarray(np.abs(U[trows].astype(np.float64)).T)  # (k, R), columns in trows order
-        return (np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
-                np.ascontiguousarray(inv, np.int64), np.ascontiguousarray(mesh.element_index_nodes, np.int64),
-                np.ascontiguousarray(W), np.ascontiguousarray(U), np.ascontiguousarray(self.row_tile, np.int64),
-                int(self.rank), int(self.n_tiles), trows, tptr, UabsT)
+        return TilePack(np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
+                        np.ascontiguousarray(inv, np.int64), np.ascontiguousarray(mesh.element_index_nodes, np.int64),
+                        np.ascontiguousarray(W), np.ascontiguousarray(U), np.ascontiguousarray(self.row_tile, np.int64),
+                        int(self.rank), int(self.n_tiles), trows, tptr, UabsT)
 
     def truncated(self, rank: int) -> TiledFarField:
         """The far field with the first ``rank`` basis vectors of every tile (that of a build with ``rank``)."""

@@ -537,7 +537,7 @@ class StaticCorrection:
         self.n_sel = 0 if selected is None else int(self.selected.shape[2])
         self.n_node_rows = int(n_nodes_selected) * 3
         self.tiles = tiles if influence is not None else None
-        if self.tiles is not None:  # (Cinv, group, enodes, W, U, row_tile, rank, n_tiles) for response.tile_field
+        if self.tiles is not None:  # the TilePack of response.tile_field
             self._tile_pack = tiles.kernel_pack(mesh)
         self.seconds = 0.0  # wall time spent in the residual kernels (for the per-step timers)
         self.timers = {"selected": 0.0, "field": 0.0}

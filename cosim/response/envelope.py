@@ -44,7 +44,10 @@ class DeckEnvelope:
         ``U`` are ``r`` more columns of ``A`` and their quasi-static coordinates ``c(t) = sum_k P_k
         W_e(k)^T P_acm(s_k, t_k)`` of every step (computed from the step's contacts at the flush,
         :func:`cosim.response.correction.selected_block`) ``r`` more columns of ``Q``: the skipping bound
-        treats them as modes, so it stays rigorous.
+        treats them as modes, so it stays rigorous.  With a tiled far field (``correction.tiles``,
+        :class:`~cosim.bridge.residual_tiles.TiledFarField`) every tile's coordinates are computed for the
+        buffered steps at the flush, their bound is added to the residual bound of every row, and the far
+        field is added to the evaluated rows after the near field (:mod:`cosim.response.tile_field`).
     skip
         Evaluate only the rows that can set a new extreme (exact; False: every row at every step).
     run
@@ -203,7 +206,7 @@ class DeckEnvelope:
             if self.tiles is not None and ne:
                 t0 = time.perf_counter()
                 tp = corr._tile_pack
-                if tile_bound(tp[8], tp[9], tp[10], self._Ct, i0, i1, offsets, tp[6], self._extra):
+                if tile_bound(tp.trows, tp.tptr, tp.UabsT, self._Ct, i0, i1, offsets, tp.rank, self._extra):
                     pmax += 1  # one more float32 addition per row: the far field
                 t1 = time.perf_counter()
                 t_corr += t1 - t0
@@ -234,7 +237,7 @@ class DeckEnvelope:
                 tm["field_sel"] = tm.get("field_sel", 0.0) + t2 - t1
                 if self.tiles is not None:
                     tp = corr._tile_pack
-                    tile_add(Y, idx, i0, i1, offsets, tp[4], tp[5], self._Ct, tp[6], tp[7])
+                    tile_add(Y, idx, i0, i1, offsets, tp.U, tp.row_tile, self._Ct, tp.rank, tp.n_tiles)
                     t3 = time.perf_counter()
                     t_corr += t3 - t2
                     tm["tiles"] = tm.get("tiles", 0.0) + t3 - t2
@@ -276,7 +279,7 @@ class DeckEnvelope:
         t0 = time.perf_counter()
         s, y, f, offsets = self._contacts.arrays()
         tp = corr._tile_pack
-        tile_coefficients(s, y, f, offsets, corr.gx, corr.gy, corr.x0, corr.y_mid, tp[0], tp[1], tp[2], tp[3],
+        tile_coefficients(s, y, f, offsets, corr.gx, corr.gy, corr.x0, corr.y_mid, tp.Cinv, tp.group, tp.enodes, tp.W,
                           self._Ct[:offsets.size - 1])
         dt = time.perf_counter() - t0
         corr.seconds += dt
@@ -332,7 +335,8 @@ class DeckEnvelope:
             from cosim.response.tile_field import tile_add
 
             tp = self.correction._tile_pack
-            tile_add(Y, np.arange(Y.shape[1], dtype=np.int64), 0, k, offsets, tp[4], tp[5], self._Ct, tp[6], tp[7])
+            tile_add(Y, np.arange(Y.shape[1], dtype=np.int64), 0, k, offsets, tp.U, tp.row_tile, self._Ct, tp.rank,
+                     tp.n_tiles)
         t2 = time.perf_counter()
         envelope_update(Y, self.T, self.vmin, self.vmax, self.tmin, self.tmax)
         t3 = time.perf_counter()
