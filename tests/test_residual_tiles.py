@@ -107,19 +107,13 @@ def test_file_round_trip(plate, tmp_path) -> None:
     np.testing.assert_array_equal(n2.H, near.H.astype(np.float32))
 
 
-def test_kernels_against_the_reference(plate) -> None:
-    """Compiled coefficients and far field of a block of steps = the numpy reference (float32 accuracy), and the
-    bound of the skipping envelope contains the computed far field of every row at every step."""
+def _check_kernels(mesh, near, far, corr, part) -> None:
+    """:func:`tile_coefficients`, :func:`tile_add` and :func:`tile_bound` on the contacts ``part`` (one
+    ``(s, y, force)`` per step) against the numpy reference :meth:`TiledFarField.coordinates` / ``evaluate``."""
     from cosim.response import tile_field as tf
 
-    st, mm, solver = plate
-    mesh = st.mesh
-    near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
-    corr = StaticCorrection(mesh, near, tiles=far)
     tp = corr._tile_pack
     k, n_tiles = tp.rank, tp.n_tiles
-    _, contacts = _crossing(mesh, 60)
-    part = contacts[20:60]
     s = np.concatenate([c[0] for c in part])
     y = np.concatenate([c[1] for c in part])
     f = np.concatenate([c[2] for c in part])
@@ -134,6 +128,9 @@ def test_kernels_against_the_reference(plate) -> None:
     extra = np.zeros(R)
     assert tf.tile_bound(tp.trows, tp.tptr, tp.UabsT, C, 0, nb, offsets, k, extra)
     for b in range(nb):
+        if len(part[b][0]) == 0:
+            assert not C[b].any() and not Y[b].any()
+            continue
         xb = part[b][0] + mesh.grid_x[0]
         yb = part[b][1] + 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])
         c_ref = far.coordinates(mesh, xb, yb, part[b][2]).ravel()
@@ -141,6 +138,39 @@ def test_kernels_against_the_reference(plate) -> None:
         ref = far.evaluate(mesh, xb, yb, part[b][2])
         assert np.max(np.abs(Y[b] - ref)) < 1e-5 * np.max(np.abs(ref))
         assert np.all(np.abs(Y[b].astype(np.float64)) <= extra)
+
+
+def test_kernels_against_the_reference(plate) -> None:
+    """Compiled coefficients and far field of a block of steps = the numpy reference (float32 accuracy), and the
+    bound of the skipping envelope contains the computed far field of every row at every step."""
+    st, mm, solver = plate
+    near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
+    corr = StaticCorrection(st.mesh, near, tiles=far)
+    _, contacts = _crossing(st.mesh, 60)
+    _check_kernels(st.mesh, near, far, corr, contacts[20:60])
+
+
+def test_kernels_with_wandering_and_shared_contacts(plate) -> None:
+    """The coefficients group the contacts of an element by lateral coordinate: wheels that drift sideways
+    at every step, two wheels on one element at the same step, a wheel that comes back to an earlier lateral
+    position, steps without contacts and wheels on element edges still give the numpy reference."""
+    st, mm, solver = plate
+    mesh = st.mesh
+    near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
+    corr = StaticCorrection(mesh, near, tiles=far)
+    rng = np.random.default_rng(7)
+    length = mesh.grid_x[-1] - mesh.grid_x[0]
+    half = 0.5 * (mesh.grid_y[-1] - mesh.grid_y[0])
+    part = []
+    for b in range(30):
+        sb = [2.0 + 0.25 * b, 2.0 + 0.25 * b + 1e-3, length - 1.0 - 0.1 * b, mesh.grid_x[3] - mesh.grid_x[0]]
+        yb = [0.8 * half * np.sin(0.3 * b), 0.8 * half * np.sin(0.3 * b), (-0.5 if b % 3 else 0.25) * half,
+              mesh.grid_y[2] - 0.5 * (mesh.grid_y[0] + mesh.grid_y[-1])]
+        fb = rng.uniform(2e4, 6e4, 4)
+        if b % 7 == 3:
+            sb, yb, fb = [], [], []
+        part.append((np.array(sb, float), np.array(yb, float), np.asarray(fb, float)))
+    _check_kernels(mesh, near, far, corr, part)
 
 
 def test_skipping_envelope_with_the_tiled_far_field(plate) -> None:

@@ -42,13 +42,20 @@ def _cell(x, g):
     return min(max(i, 0), n - 1)
 
 
-@njit(cache=True, nogil=True)
-def _terms(x, y, gx, gy, out):
-    """ACM polynomial terms (12,) at deck point ``(x, y)`` into ``out``; returns the element index."""
+@njit(cache=True, nogil=True, inline="always")
+def _local(x, y, gx, gy):
+    """Element index and normalised coordinates ``(e, a, b)``, ``a, b`` in [-1, 1], of deck point ``(x, y)``."""
     i = _cell(x, gx)
     j = _cell(y, gy)
     a = min(max(2.0 * (x - gx[i]) / (gx[i + 1] - gx[i]) - 1.0, -1.0), 1.0)
     b = min(max(2.0 * (y - gy[j]) / (gy[j + 1] - gy[j]) - 1.0, -1.0), 1.0)
+    return j * (gx.shape[0] - 1) + i, a, b
+
+
+@njit(cache=True, nogil=True)
+def _terms(x, y, gx, gy, out):
+    """ACM polynomial terms (12,) at deck point ``(x, y)`` into ``out``; returns the element index."""
+    e, a, b = _local(x, y, gx, gy)
     a2 = a * a
     b2 = b * b
     out[0] = 1.0
@@ -63,7 +70,7 @@ def _terms(x, y, gx, gy, out):
     out[9] = b2 * b
     out[10] = a2 * a * b
     out[11] = a * b2 * b
-    return j * (gx.shape[0] - 1) + i
+    return e
 
 
 @njit(cache=True, nogil=True)

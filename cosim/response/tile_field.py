@@ -7,7 +7,8 @@ In a run it is added to the float32 deck fields after the near field
 candidate rows of the skipping envelope, so both give the same bits:
 
 * :func:`tile_coefficients`: ``c`` of every tile at every buffered step (float32), the contacts of a
-  block grouped by deck element so that the element's 12 rows of ``W`` are gathered once per block;
+  block grouped by deck element and lateral coordinate, so that 4 combinations of the element's 12 rows
+  of ``W`` are formed once per group and each contact adds 4 of them;
 * :func:`tile_bound`: ``sum_p |U_rp| max_t |c_Tp|`` of every row over a run of steps, times the
   rounding headroom of a float32 inner product of ``k`` terms (Higham, *Accuracy and Stability of
   Numerical Algorithms*, 2nd ed., 2002, eq. 3.5), added to the residual bound of the skipping envelope
@@ -23,12 +24,36 @@ from __future__ import annotations
 import numpy as np
 
 from cosim.numerics import njit
-from cosim.response.correction import _terms
+from cosim.response.correction import _local
+
+
+@njit(cache=True, nogil=True)
+def _power_rows(Ci, b, G):
+    """``G[d] = sum over the ACM terms a^d b^e of b^e Ci[term]`` (4, 12): the wheel's consistent loads per unit
+    force are ``-sum_d a^d G[d]`` on a line ``b = const`` of an element (:mod:`cosim.numerics.acm` order of the
+    terms: ``a^0``: 1, b, b^2, b^3 (terms 0, 2, 5, 9); ``a^1``: 1, 4, 8, 11; ``a^2``: 3, 7; ``a^3``: 6, 10)."""
+    b2 = b * b
+    b3 = b2 * b
+    for j in range(12):
+        G[0, j] = Ci[0, j] + b * Ci[2, j] + b2 * Ci[5, j] + b3 * Ci[9, j]
+        G[1, j] = Ci[1, j] + b * Ci[4, j] + b2 * Ci[8, j] + b3 * Ci[11, j]
+        G[2, j] = Ci[3, j] + b * Ci[7, j]
+        G[3, j] = Ci[6, j] + b * Ci[10, j]
 
 
 @njit(cache=True, nogil=True)
 def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enodes, W, C):
     """Coordinates ``C[b]`` (n_tiles k,) float32 of every tile at every step ``b`` of a block of contacts.
+
+    A wheel at normalised coordinates ``(a, b)`` of element ``e`` puts the consistent loads
+    ``g = -f P(a, b) C_e^-1`` (12,) on the element's plate DOFs, so its coordinates are ``g W_e`` (``W_e``
+    the element's 12 rows of ``W``).  On a line ``b = const`` the ACM polynomial is a cubic in ``a``
+    (:func:`_power_rows`), so ``g W_e = -f sum_d a^d Omega_d`` with ``Omega_d = G_d W_e`` (4 rows of the
+    coordinate width): the contacts of a block are grouped by element and lateral coordinate ``b`` (a wheel
+    keeps its lateral position for many steps), ``Omega`` is formed once per group (48 multiply-adds per
+    coordinate) and each contact adds 4 multiply-adds per coordinate instead of 12.  The result is
+    ``sum over contacts of g W_e`` to float32 rounding (the order of the sums differs from the plain
+    product; the skipping and the full envelope both use these coordinates, so they keep the same bits).
 
     Parameters
     ----------
@@ -51,25 +76,20 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
         C[b, :] = np.float32(0.0)
     if n == 0:
         return
-    # contacts sorted by element (counting sort; within an element, in step and contact order)
     E = enodes.shape[0]
     el = np.empty(n, np.int64)
     step = np.empty(n, np.int64)
-    g = np.empty((n, 12))
-    P = np.empty(12)
+    av = np.empty(n)
+    bv = np.empty(n)
     k0 = offsets[0]
     for b in range(nb):
         for k in range(offsets[b], offsets[b + 1]):
-            e = _terms(s[k] + x0, y[k] + y_mid, gx, gy, P)
+            e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
             el[k - k0] = e
             step[k - k0] = b
-            Ci = Cinv[group[e]]
-            f = force[k]
-            for j in range(12):
-                acc = 0.0
-                for i in range(12):
-                    acc += P[i] * Ci[i, j]
-                g[k - k0, j] = -f * acc
+            av[k - k0] = a_
+            bv[k - k0] = b_
+    # contacts sorted by element (counting sort; within an element, in step and contact order)
     count = np.zeros(E + 1, np.int64)
     for i in range(n):
         count[el[i] + 1] += 1
@@ -81,26 +101,44 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
         order[fill[el[i]]] = i
         fill[el[i]] += 1
     width = W.shape[1]
-    Wl = np.empty((12, width), np.float32)  # the element's 12 rows of W, contiguous (read once per element)
+    Om = np.empty((4, width), np.float32)
+    G = np.empty((4, 12))
+    done = np.zeros(n, np.bool_)
     for e in range(E):
         a0, a1 = count[e], count[e + 1]
         if a0 == a1:
             continue
-        for a in range(4):
-            for d in range(3):
-                Wl[3 * a + d, :] = W[3 * enodes[e, a] + d]
-        W0, W1, W2, W3, W4, W5 = Wl[0], Wl[1], Wl[2], Wl[3], Wl[4], Wl[5]
-        W6, W7, W8, W9, W10, W11 = Wl[6], Wl[7], Wl[8], Wl[9], Wl[10], Wl[11]
-        for q in range(a0, a1):
-            i = order[q]
-            gi = g[i]
-            v0, v1, v2, v3 = np.float32(gi[0]), np.float32(gi[1]), np.float32(gi[2]), np.float32(gi[3])
-            v4, v5, v6, v7 = np.float32(gi[4]), np.float32(gi[5]), np.float32(gi[6]), np.float32(gi[7])
-            v8, v9, v10, v11 = np.float32(gi[8]), np.float32(gi[9]), np.float32(gi[10]), np.float32(gi[11])
-            Cb = C[step[i]]
-            for c in range(width):
-                Cb[c] += (v0 * W0[c] + v1 * W1[c] + v2 * W2[c] + v3 * W3[c] + v4 * W4[c] + v5 * W5[c]
-                          + v6 * W6[c] + v7 * W7[c] + v8 * W8[c] + v9 * W9[c] + v10 * W10[c] + v11 * W11[c])
+        Ci = Cinv[group[e]]
+        n0, n1, n2, n3 = 3 * enodes[e, 0], 3 * enodes[e, 1], 3 * enodes[e, 2], 3 * enodes[e, 3]
+        W0, W1, W2, W3, W4, W5 = W[n0], W[n0 + 1], W[n0 + 2], W[n1], W[n1 + 1], W[n1 + 2]
+        W6, W7, W8, W9, W10, W11 = W[n2], W[n2 + 1], W[n2 + 2], W[n3], W[n3 + 1], W[n3 + 2]
+        for q0 in range(a0, a1):  # one group per lateral coordinate b met on this element
+            if done[order[q0]]:
+                continue
+            bq = bv[order[q0]]
+            _power_rows(Ci, bq, G)
+            for d in range(4):  # two passes of six terms (a loop writing one of more than 8 arrays is not vectorised)
+                g0, g1, g2 = np.float32(G[d, 0]), np.float32(G[d, 1]), np.float32(G[d, 2])
+                g3, g4, g5 = np.float32(G[d, 3]), np.float32(G[d, 4]), np.float32(G[d, 5])
+                g6, g7, g8 = np.float32(G[d, 6]), np.float32(G[d, 7]), np.float32(G[d, 8])
+                g9, g10, g11 = np.float32(G[d, 9]), np.float32(G[d, 10]), np.float32(G[d, 11])
+                Od = Om[d]
+                for c in range(width):
+                    Od[c] = g0 * W0[c] + g1 * W1[c] + g2 * W2[c] + g3 * W3[c] + g4 * W4[c] + g5 * W5[c]
+                for c in range(width):
+                    Od[c] = Od[c] + g6 * W6[c] + g7 * W7[c] + g8 * W8[c] + g9 * W9[c] + g10 * W10[c] + g11 * W11[c]
+            O0, O1, O2, O3 = Om[0], Om[1], Om[2], Om[3]
+            for q in range(q0, a1):
+                i = order[q]
+                if done[i] or bv[i] != bq:
+                    continue
+                done[i] = True
+                a = av[i]
+                f = -force[i + k0]
+                w0, w1, w2, w3 = np.float32(f), np.float32(f * a), np.float32(f * a * a), np.float32(f * a * a * a)
+                Cb = C[step[i]]
+                for c in range(width):
+                    Cb[c] += w0 * O0[c] + w1 * O1[c] + w2 * O2[c] + w3 * O3[c]
 
 
 @njit(cache=True, nogil=True)
