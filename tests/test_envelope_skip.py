@@ -214,22 +214,37 @@ def test_skipping_envelope_with_the_static_correction(plate) -> None:
 
 
 def test_residual_kernels_sum_the_terms_in_order() -> None:
-    """The written-out sums of the residual kernels round as the 12 axpys ``t = c_0 H_0; t += c_j H_j`` in
-    turn (numpy, element by element: the arithmetic the docstrings state), to the bit: the float32 field
-    sum (:func:`~cosim.response.correction._combine`, used by the skipping and the full envelope alike)
-    and the float64 sum of the selected outputs (:func:`~cosim.response.correction.selected_block`)."""
+    """The written-out sums of the residual kernels round as the docstrings state, to the bit (numpy, element by
+    element): the float32 lines of an element on ``b = const`` and a wheel's field on them
+    (:func:`~cosim.response.correction._lines`, :func:`~cosim.response.correction._apply`, used by the skipping
+    and the full envelope alike), and the float64 sum of the selected outputs
+    (:func:`~cosim.response.correction.selected_block`).  The lines reproduce the 12-term ACM sum to float32
+    rounding."""
+    from cosim.numerics import acm
     from cosim.response import correction as cm
 
     rng = np.random.default_rng(11)
+    f32 = np.float32
     for n in (1, 5, 8, 33, 313):
         H = (rng.standard_normal(12 * n) * 10.0 ** rng.integers(-12, -6, 12 * n)).astype(np.float32)
-        c = (rng.standard_normal(12) * 4e4).astype(np.float32)
-        t = np.empty(n, np.float32)
-        cm._combine(H, n, c, t)
-        ref = c[0] * H[:n]
-        for j in range(1, 12):
-            ref = ref + c[j] * H[j * n:(j + 1) * n]
-        assert ref.dtype == np.float32 and np.array_equal(t.view(np.int32), ref.view(np.int32))
+        Hj = [H[j * n:(j + 1) * n] for j in range(12)]
+        for a, b in ((0.3, -0.7), (-1.0, 1.0), (0.0, 0.0), (0.93, 1e-9)):
+            Hd = np.empty(4 * n, np.float32)
+            cm._lines(H, n, b, Hd)
+            cb = [f32(v) if abs(v) > 1e-20 else f32(0.0) for v in (b, b * b, b * b * b)]
+            ref = [Hj[0] + cb[0] * Hj[2] + cb[1] * Hj[5] + cb[2] * Hj[9],
+                   Hj[1] + cb[0] * Hj[4] + cb[1] * Hj[8] + cb[2] * Hj[11],
+                   Hj[3] + cb[0] * Hj[7], Hj[6] + cb[0] * Hj[10]]
+            assert np.array_equal(Hd.view(np.int32), np.concatenate(ref).view(np.int32))
+            f = 4.2e4
+            t = np.empty(n, np.float32)
+            cm._apply(Hd, n, f, a, t)
+            w = [f32(v) if abs(v) > 1e-20 * f else f32(0.0) for v in (f, f * a, f * (a * a), f * (a * a * a))]
+            ref_t = w[0] * ref[0] + w[1] * ref[1] + w[2] * ref[2] + w[3] * ref[3]
+            assert ref_t.dtype == np.float32 and np.array_equal(t.view(np.int32), ref_t.view(np.int32))
+            exact = f * sum(p * h.astype(np.float64) for p, h in zip(acm.terms(a, b), Hj))
+            scale = f * sum(np.abs(h.astype(np.float64)) for h in Hj)
+            assert np.all(np.abs(t - exact) <= 1e-6 * scale)
     gx, gy = np.linspace(0.0, 12.0, 17), np.linspace(-3.0, 3.0, 9)
     E, ns, P, nb = 16 * 8, 37, 90, 6
     Hsel = rng.standard_normal((E, 12, ns)) * 1e-9

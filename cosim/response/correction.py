@@ -103,7 +103,7 @@ def selected_block(s, y, force, offsets, gx, gy, x0, y_mid, Hsel, out):
             f = force[k]
             He = Hsel[e]
             # ob += c_j H_j for j = 0 .. 11 in turn, as two passes of six terms summed left to right
-            # (the same roundings in the same order; see _combine)
+            # (the same roundings in the same order)
             c0, c1, c2, c3, c4, c5 = f * P[0], f * P[1], f * P[2], f * P[3], f * P[4], f * P[5]
             c6, c7, c8, c9, c10, c11 = f * P[6], f * P[7], f * P[8], f * P[9], f * P[10], f * P[11]
             H0, H1, H2, H3, H4, H5 = He[0], He[1], He[2], He[3], He[4], He[5]
@@ -114,27 +114,91 @@ def selected_block(s, y, force, offsets, gx, gy, x0, y_mid, Hsel, out):
                 ob[i] = ob[i] + c6 * H6[i] + c7 * H7[i] + c8 * H8[i] + c9 * H9[i] + c10 * H10[i] + c11 * H11[i]
 
 
-@njit(cache=True, nogil=True)
-def _combine(H, n, c, t):
-    """``t[:n] = sum_j c[j] H[j n:(j + 1) n]``: ``c_0 H_0``, then ``+ c_j H_j`` in turn (float32).
+TINY: float = 1e-20
+"""Relative size below which a coefficient of the float32 field sums is taken as zero (``|a|, |b| <= 1``;
+smaller products would only make float32 subnormals, which are slow)."""
 
-    Two passes of six terms each, every sum taken left to right (the rounding of the 12 axpys
-    ``t = c_0 H_0; t += c_1 H_1; ...`` in that order, with a third of the loads and stores of ``t``).
-    ``H`` and ``t`` are views of exactly the element's block, and each pass reads six views of ``H`` and
-    writes one of ``t`` (LLVM vectorises a loop only when it can check at run time that the written
-    array does not overlap the others, which it gives up on past eight such checks; with offsets into
-    the whole arrays it did not vectorise the loops at all: 5x slower).
+
+@njit(cache=True, nogil=True, inline="always")
+def _f32(v, ref):
+    """``float32(v)``, or 0 when ``|v| <= TINY ref``."""
+    return np.float32(v) if abs(v) > TINY * ref else np.float32(0.0)
+
+
+@njit(cache=True, nogil=True)
+def _lines(H, n, b, Hd):
+    """The influence of an element on the line ``b = const``, by power of ``a``: ``Hd[d n:(d + 1) n]`` (float32).
+
+    On that line the ACM polynomial (:mod:`cosim.numerics.acm`, terms
+    ``1, a, b, a^2, ab, b^2, a^3, a^2 b, a b^2, b^3, a^3 b, a b^3``) is a cubic in ``a``, so
+    ``sum_j P_j H_j = sum_d a^d Hd_d`` with ``Hd_0 = H_0 + b H_2 + b^2 H_5 + b^3 H_9``,
+    ``Hd_1 = H_1 + b H_4 + b^2 H_8 + b^3 H_11``, ``Hd_2 = H_3 + b H_7``, ``Hd_3 = H_6 + b H_10``
+    (float32, summed left to right; ``H`` the element's 12 term-major runs of ``n`` entries).  A wheel keeps
+    its lateral position over many steps, so the contacts of a block share these lines, and each contact
+    then costs 4 multiply-adds per entry instead of 12 (:func:`_apply`).  ``H`` and ``Hd`` are views of exactly
+    the element's block (each loop reads at most four views and writes one: vectorised, see
+    :func:`_apply`).
     """
-    c0, c1, c2, c3, c4, c5 = c[0], c[1], c[2], c[3], c[4], c[5]
-    c6, c7, c8, c9, c10, c11 = c[6], c[7], c[8], c[9], c[10], c[11]
-    H0, H1, H2 = H[0:n], H[n:2 * n], H[2 * n:3 * n]
-    H3, H4, H5 = H[3 * n:4 * n], H[4 * n:5 * n], H[5 * n:6 * n]
-    H6, H7, H8 = H[6 * n:7 * n], H[7 * n:8 * n], H[8 * n:9 * n]
-    H9, H10, H11 = H[9 * n:10 * n], H[10 * n:11 * n], H[11 * n:12 * n]
+    b1 = _f32(b, 1.0)
+    b2 = _f32(b * b, 1.0)
+    b3 = _f32(b * b * b, 1.0)
+    H0, H1, H2, H3 = H[0:n], H[n:2 * n], H[2 * n:3 * n], H[3 * n:4 * n]
+    H4, H5, H6, H7 = H[4 * n:5 * n], H[5 * n:6 * n], H[6 * n:7 * n], H[7 * n:8 * n]
+    H8, H9, H10, H11 = H[8 * n:9 * n], H[9 * n:10 * n], H[10 * n:11 * n], H[11 * n:12 * n]
+    D0, D1, D2, D3 = Hd[0:n], Hd[n:2 * n], Hd[2 * n:3 * n], Hd[3 * n:4 * n]
     for r in range(n):
-        t[r] = c0 * H0[r] + c1 * H1[r] + c2 * H2[r] + c3 * H3[r] + c4 * H4[r] + c5 * H5[r]
+        D0[r] = H0[r] + b1 * H2[r] + b2 * H5[r] + b3 * H9[r]
     for r in range(n):
-        t[r] = t[r] + c6 * H6[r] + c7 * H7[r] + c8 * H8[r] + c9 * H9[r] + c10 * H10[r] + c11 * H11[r]
+        D1[r] = H1[r] + b1 * H4[r] + b2 * H8[r] + b3 * H11[r]
+    for r in range(n):
+        D2[r] = H3[r] + b1 * H7[r]
+    for r in range(n):
+        D3[r] = H6[r] + b1 * H10[r]
+
+
+@njit(cache=True, nogil=True)
+def _apply(Hd, n, f, a, t):
+    """``t[:n] = w_0 Hd_0 + w_1 Hd_1 + w_2 Hd_2 + w_3 Hd_3`` (float32, left to right) with ``w_d = f a^d``: the
+    residual of a wheel of force ``f`` [N] at ``a`` on the lines of :func:`_lines`.
+
+    ``Hd`` and ``t`` are views of exactly the block (LLVM vectorises a loop only when it can check at run time
+    that the written array does not overlap the others, which it gives up on past eight such checks; with
+    offsets into the whole arrays it did not vectorise at all: 5x slower).
+    """
+    ref = abs(f)
+    w0 = _f32(f, ref)
+    w1 = _f32(f * a, ref)
+    w2 = _f32(f * (a * a), ref)
+    w3 = _f32(f * (a * a * a), ref)
+    D0, D1, D2, D3 = Hd[0:n], Hd[n:2 * n], Hd[2 * n:3 * n], Hd[3 * n:4 * n]
+    for r in range(n):
+        t[r] = w0 * D0[r] + w1 * D1[r] + w2 * D2[r] + w3 * D3[r]
+
+
+@njit(cache=True, nogil=True)
+def _groups(key, bv, n_keys, gid):
+    """Group contacts by ``(key, b)``: ``gid[i]`` the group of contact ``i`` (first-seen order); returns
+    ``(n_groups, group_key, group_b)``.  ``key`` is the element (or its slot), ``bv`` the lateral coordinate."""
+    n = key.shape[0]
+    head = np.full(n_keys, -1, np.int64)
+    nxt = np.empty(max(n, 1), np.int64)
+    gkey = np.empty(max(n, 1), np.int64)
+    gb = np.empty(max(n, 1))
+    ng = 0
+    for i in range(n):
+        e = key[i]
+        g = head[e]
+        while g >= 0 and gb[g] != bv[i]:
+            g = nxt[g]
+        if g < 0:
+            g = ng
+            gkey[g] = e
+            gb[g] = bv[i]
+            nxt[g] = head[e]
+            head[e] = g
+            ng += 1
+        gid[i] = g
+    return ng, gkey, gb
 
 
 @njit(cache=True, nogil=True)
@@ -162,28 +226,48 @@ def field_block(s, y, force, offsets, gx, gy, x0, y_mid, ptr, Ht, rptr, rstart, 
     vectorised axpys), and its rows form the runs ``rptr[e]:rptr[e + 1]`` of consecutive output rows
     starting at ``rstart`` with ``rlen`` rows each (rows near an element are a few contiguous stretches of
     the node-major numbering, so the result is added with contiguous, vectorised loads and stores
-    instead of a scatter).  Other arguments as :func:`selected_block`.
+    instead of a scatter).  The contacts of the block are grouped by element and lateral coordinate: each
+    group's lines (:func:`_lines`) are formed once, and each contact adds :func:`_apply` of its group, in the
+    order of the steps and contacts.  Other arguments as :func:`selected_block`.
     """
     nb = offsets.shape[0] - 1
-    P = np.empty(12)
+    k0 = offsets[0]
+    n = offsets[nb] - k0
+    if n <= 0:
+        return
+    E = ptr.shape[0] - 1
+    el = np.empty(n, np.int64)
+    av = np.empty(n)
+    bv = np.empty(n)
+    for k in range(k0, k0 + n):
+        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
+        el[k - k0] = e
+        av[k - k0] = a_
+        bv[k - k0] = b_
+    gid = np.empty(n, np.int64)
+    ng, gkey, gb = _groups(el, bv, E, gid)
+    goff = np.empty(ng + 1, np.int64)
+    goff[0] = 0
     nmax = 0
-    for e in range(ptr.shape[0] - 1):
-        nmax = max(nmax, ptr[e + 1] - ptr[e])
-    tmp = np.empty(nmax, np.float32)
-    c = np.empty(12, np.float32)
+    for g in range(ng):
+        ne_ = ptr[gkey[g] + 1] - ptr[gkey[g]]
+        goff[g + 1] = goff[g] + 4 * ne_
+        nmax = max(nmax, ne_)
+    Hd = np.empty(max(goff[ng], 1), np.float32)
+    for g in range(ng):
+        e = gkey[g]
+        o = ptr[e]
+        m = ptr[e + 1] - o
+        _lines(Ht[12 * o:12 * (o + m)], m, gb[g], Hd[goff[g]:goff[g + 1]])
+    tmp = np.empty(max(nmax, 1), np.float32)
     for b in range(nb):
         Yb = Y[b]
         for k in range(offsets[b], offsets[b + 1]):
-            e = _terms(s[k] + x0, y[k] + y_mid, gx, gy, P)
-            f = force[k]
-            tiny = 1e-20 * abs(f)
-            for j in range(12):  # |P_j| <= 1; products below 1e-20 |f| would only make float32 subnormals (slow)
-                v = f * P[j]
-                c[j] = np.float32(v) if abs(v) > tiny else np.float32(0.0)
-            o = ptr[e]
-            n = ptr[e + 1] - o
-            _combine(Ht[12 * o:12 * (o + n)], n, c, tmp[:n])
-            _add_runs(Yb, tmp[:n], rstart[rptr[e]:rptr[e + 1]], rlen[rptr[e]:rptr[e + 1]])
+            g = gid[k - k0]
+            e = gkey[g]
+            m = ptr[e + 1] - ptr[e]
+            _apply(Hd[goff[g]:goff[g + 1]], m, force[k], av[k - k0], tmp[:m])
+            _add_runs(Yb, tmp[:m], rstart[rptr[e]:rptr[e + 1]], rlen[rptr[e]:rptr[e + 1]])
 
 
 @njit(cache=True, nogil=True)
@@ -192,9 +276,10 @@ def residual_run(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Hm, rptr,
     """A bound of the field residual of every output row over the steps ``b0 .. b1 - 1`` (the skipping envelope).
 
     The residual that :func:`field_block` adds to row ``r`` at a step is a sum over the step's
-    contacts of float32 values ``t_k = sum_j c_j H_j`` with ``|c_j| <= |f_k| (1 + u)`` (``|P_j| <= 1``),
-    so ``|t_k| <= (1 + 2 gamma_13) |f_k| Hm[e_k, r]`` with ``Hm = sum_j |H_j|`` of the float32
-    influence.  With ``F_e`` the largest sum of ``|f_k|`` over the contacts in element ``e`` at one step
+    contacts of float32 values ``t_k = sum_d w_d Hd_d`` (:func:`_apply`, :func:`_lines`) with
+    ``|w_d| <= |f_k| |a|^d (1 + u)`` and ``|Hd_d| <= (1 + gamma_4) (1 + u) sum |b|^e |H_j|`` over its terms
+    (``|a|, |b| <= 1``), so ``|t_k| <= (1 + 2 gamma_13) |f_k| Hm[e_k, r]`` with ``Hm = sum_j |H_j|`` of the
+    float32 influence.  With ``F_e`` the largest sum of ``|f_k|`` over the contacts in element ``e`` at one step
     of the run, ``extra[r] = sum_e F_e Hm[e, r]`` bounds the residual of row ``r`` at every step of the
     run (the caller adds the headroom of the float32 sums).
 
@@ -295,8 +380,9 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
     """:func:`field_block` for the steps ``b0 .. b1 - 1``, into the fields ``Y`` (b1 - b0, nc) float32 of some rows.
 
     Only the influence entries listed by :func:`select_positions` (``eslot`` gives each contacted
-    element's list) are evaluated, each as :func:`_combine` does (``c_0 H_0``, then ``+ c_j H_j`` in
-    turn, float32) and added in the order of the contacts: every value has the bits of :func:`field_block`.
+    element's list) are evaluated, each as :func:`field_block` does (:func:`_lines` of the group of the contact's
+    element and lateral coordinate, then :func:`_apply`; both elementwise, so the same values whatever entries
+    are listed) and added in the order of the contacts: every value has the bits of :func:`field_block`.
     ``els``: the touched elements (slot ``i`` of ``soff`` is element ``els[i]``).
 
     The listed entries of every element are first gathered into a compact term-major copy (12 runs of
@@ -304,8 +390,6 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
     evaluation is a vectorised sweep over exactly the entries wanted; the result is added to ``Y`` by
     runs of consecutive columns (contiguous, vectorised) rather than entry by entry.
     """
-    P = np.empty(12)
-    c = np.empty(12, np.float32)
     ne = soff.shape[0] - 1
     Hc = np.empty(12 * soff[ne], np.float32)
     for sl in range(ne):
@@ -344,26 +428,43 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
             g += 1
             q = q2
     rptr_[ne] = g
+    # the contacts of the run grouped by (slot, lateral coordinate); the lines of every group (_lines)
+    kA, kB = offsets[b0], offsets[b1]
+    nk = kB - kA
+    key = np.empty(max(nk, 1), np.int64)
+    av = np.empty(max(nk, 1))
+    bv = np.empty(max(nk, 1))
+    for k in range(kA, kB):
+        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
+        key[k - kA] = eslot[e]
+        av[k - kA] = a_
+        bv[k - kA] = b_
+    gid = np.empty(max(nk, 1), np.int64)
+    ng, gkey, gb = _groups(key[:nk], bv[:nk], max(ne, 1), gid)
+    goff = np.empty(ng + 1, np.int64)
+    goff[0] = 0
     nmax = 0
-    for sl in range(ne):
-        nmax = max(nmax, soff[sl + 1] - soff[sl])
+    for g in range(ng):
+        nq = soff[gkey[g] + 1] - soff[gkey[g]]
+        goff[g + 1] = goff[g] + 4 * nq
+        nmax = max(nmax, nq)
+    Hd = np.empty(max(goff[ng], 1), np.float32)
+    for g in range(ng):
+        sl = gkey[g]
+        q0, q1 = soff[sl], soff[sl + 1]
+        if q1 > q0:
+            _lines(Hc[12 * q0:12 * q1], q1 - q0, gb[g], Hd[goff[g]:goff[g + 1]])
     tmp = np.empty(max(nmax, 1), np.float32)
     for b in range(b0, b1):
         Yb = Y[b - b0]
         for k in range(offsets[b], offsets[b + 1]):
-            e = _terms(s[k] + x0, y[k] + y_mid, gx, gy, P)
-            sl = eslot[e]
-            q0, q1 = soff[sl], soff[sl + 1]
-            nq = q1 - q0
+            g = gid[k - kA]
+            sl = gkey[g]
+            nq = soff[sl + 1] - soff[sl]
             if nq == 0:
                 continue
-            f = force[k]
-            tiny = 1e-20 * abs(f)
-            for j in range(12):
-                v = f * P[j]
-                c[j] = np.float32(v) if abs(v) > tiny else np.float32(0.0)
             t = tmp[:nq]
-            _combine(Hc[12 * q0:12 * q1], nq, c, t)
+            _apply(Hd[goff[g]:goff[g + 1]], nq, force[k], av[k - kA], t)
             for gg in range(rptr_[sl], rptr_[sl + 1]):
                 n_ = run_n[gg]
                 Yr = Yb[run_c[gg]:run_c[gg] + n_]
