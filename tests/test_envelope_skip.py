@@ -287,3 +287,71 @@ def test_a_single_candidate_row_gets_its_residual(plate) -> None:
     plain = DeckEnvelope(mm, block=64, skip=False)
     _fill(plain, t, Q, None, 7)
     assert plain.vmax[row] != envs[1].vmax[row]  # the residual is in it
+
+
+def test_near_field_groups_wandering_and_shared_contacts() -> None:
+    """The near field of the cut-off residual, grouped by element and lateral coordinate (``field_block``), equals
+    the 12-term sum of every contact (numpy, float64) to float32 accuracy, and the skipping envelope's evaluation
+    of some rows over runs of steps (``field_block_sel``, grouped per run) has the same bits as ``field_block`` on
+    those rows: with wheels that drift sideways at every step, two wheels on one element at one step at different
+    lateral positions, a wheel back at an earlier lateral position, wheels on grid lines and steps without
+    contacts."""
+    from cosim.numerics import acm
+    from cosim.response import correction as cm
+
+    rng = np.random.default_rng(5)
+    gx, gy = np.linspace(0.0, 8.0, 9), np.linspace(-2.0, 2.0, 5)
+    nxc = gx.size - 1
+    E, R = nxc * (gy.size - 1), 70
+    ptr = np.zeros(E + 1, np.int64)
+    rows, Hs = [], []
+    for e in range(E):
+        r = np.sort(rng.choice(R, int(rng.integers(5, 40)), replace=False))
+        rows.append(r)
+        Hs.append(rng.standard_normal((r.size, 12)) * 10.0 ** rng.integers(-9, -5, (r.size, 1)))
+        ptr[e + 1] = ptr[e] + r.size
+    inf = rmod.ResidualInfluence(ptr=ptr, rows=np.concatenate(rows), H=np.concatenate(Hs), n_nodes=0,
+                                 n_elements=E, radius=2.0, n_modes=0)
+    pack = cm.pack_influence(inf)
+    Hf = [h.astype(np.float32).astype(np.float64) for h in Hs]
+    steps = []
+    for b in range(24):
+        s = [1.3 + 0.05 * b, 1.31 + 0.05 * b, 6.0 - 0.1 * b, 3.0, gx[2]]
+        y = [0.7 * np.sin(0.4 * b), -0.4, 0.3 if b % 4 else -0.6, 0.2 * (b % 3), gy[1]]
+        f = rng.uniform(1e3, 6e4, 5)
+        if b % 9 == 4:
+            s, y, f = [], [], []
+        steps.append((np.array(s, float), np.array(y, float), np.asarray(f, float)))
+    s = np.concatenate([c[0] for c in steps])
+    y = np.concatenate([c[1] for c in steps])
+    f = np.concatenate([c[2] for c in steps])
+    offsets = np.concatenate([[0], np.cumsum([len(c[0]) for c in steps])]).astype(np.int64)
+    nb = len(steps)
+    Y = np.zeros((nb, R), np.float32)
+    cm.field_block(s, y, f, offsets, gx, gy, 0.0, 0.0, *pack, Y)
+    for b in range(nb):
+        ref = np.zeros(R)
+        scale = np.zeros(R)
+        for k in range(offsets[b], offsets[b + 1]):
+            e, a, bb = cm._local(s[k], y[k], gx, gy)
+            ref[rows[e]] += f[k] * (Hf[e] @ np.array(acm.terms(a, bb)))
+            scale[rows[e]] += f[k] * np.abs(Hf[e]).sum(axis=1)
+        assert np.all(np.abs(Y[b] - ref) <= 1e-6 * scale)
+    # the skipping envelope's path: some rows, runs of steps, the same bits
+    ptr_, Ht, rptr, rstart, rlen = pack
+    Hm = cm.influence_abs(pack)
+    wanted = np.sort(rng.choice(R, 40, replace=False))
+    col = np.full(R, -1, np.int64)
+    col[wanted] = np.arange(wanted.size)
+    eslot, els = np.full(E, -1, np.int64), np.zeros(E, np.int64)
+    Fe, acc, extra = np.zeros(E), np.zeros(E), np.zeros(R)
+    for b0, b1 in ((0, 7), (7, 8), (8, 24)):
+        ne, _ = cm.residual_run(s, y, f, offsets, b0, b1, gx, gy, 0.0, 0.0, ptr_, Hm, rptr, rstart, rlen, eslot, els,
+                                Fe, acc, extra)
+        soff, pos, cols = cm.select_positions(els, ne, ptr_, rptr, rstart, rlen, col)
+        Ysel = np.zeros((b1 - b0, wanted.size), np.float32)
+        if ne:
+            cm.field_block_sel(s, y, f, offsets, b0, b1, gx, gy, 0.0, 0.0, ptr_, Ht, eslot, els, soff, pos, cols, Ysel)
+        eslot[els[:ne]] = -1
+        assert np.array_equal(Ysel.view(np.int32), Y[b0:b1][:, wanted].view(np.int32))
+        assert np.all(np.abs(Ysel) <= extra[wanted] * (1 + 1e-5) + 1e-30)
