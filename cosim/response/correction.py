@@ -202,6 +202,41 @@ def _groups(key, bv, n_keys, gid):
 
 
 @njit(cache=True, nogil=True)
+def _group_lines(s, y, k0, k1, gx, gy, x0, y_mid, keymap, kptr, H):
+    """The contacts ``k0 .. k1 - 1`` grouped by (key, lateral coordinate), and every group's lines.
+
+    ``keymap`` (E,) maps the contact's element to its key (the element itself, or its slot in a run), key
+    ``c`` owning the entries ``kptr[c]:kptr[c + 1]`` of the term-major influence ``H`` (12 runs each).
+    Returns ``(av, gid, gkey, goff, Hd, nmax)``: the contacts' ``a`` and group, each group's key and its
+    lines ``Hd[goff[g]:goff[g + 1]]`` (:func:`_lines`), and the largest entry count of a group.
+    """
+    nk = k1 - k0
+    key = np.empty(max(nk, 1), np.int64)
+    av = np.empty(max(nk, 1))
+    bv = np.empty(max(nk, 1))
+    for k in range(k0, k1):
+        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
+        key[k - k0] = keymap[e]
+        av[k - k0] = a_
+        bv[k - k0] = b_
+    gid = np.empty(max(nk, 1), np.int64)
+    ng, gkey, gb = _groups(key[:nk], bv[:nk], max(kptr.shape[0] - 1, 1), gid)
+    goff = np.empty(ng + 1, np.int64)
+    goff[0] = 0
+    nmax = 0
+    for g in range(ng):
+        m = kptr[gkey[g] + 1] - kptr[gkey[g]]
+        goff[g + 1] = goff[g] + 4 * m
+        nmax = max(nmax, m)
+    Hd = np.empty(max(goff[ng], 1), np.float32)
+    for g in range(ng):
+        o, o1 = kptr[gkey[g]], kptr[gkey[g] + 1]
+        if o1 > o:
+            _lines(H[12 * o:12 * o1], o1 - o, gb[g], Hd[goff[g]:goff[g + 1]])
+    return av, gid, gkey, goff, Hd, nmax
+
+
+@njit(cache=True, nogil=True)
 def _add_runs(Yb, t, rstart, rlen):
     """Add ``t`` to the runs (``rstart``, ``rlen``) of consecutive rows of ``Yb``."""
     pos = 0
@@ -235,30 +270,8 @@ def field_block(s, y, force, offsets, gx, gy, x0, y_mid, ptr, Ht, rptr, rstart, 
     n = offsets[nb] - k0
     if n <= 0:
         return
-    E = ptr.shape[0] - 1
-    el = np.empty(n, np.int64)
-    av = np.empty(n)
-    bv = np.empty(n)
-    for k in range(k0, k0 + n):
-        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
-        el[k - k0] = e
-        av[k - k0] = a_
-        bv[k - k0] = b_
-    gid = np.empty(n, np.int64)
-    ng, gkey, gb = _groups(el, bv, E, gid)
-    goff = np.empty(ng + 1, np.int64)
-    goff[0] = 0
-    nmax = 0
-    for g in range(ng):
-        ne_ = ptr[gkey[g] + 1] - ptr[gkey[g]]
-        goff[g + 1] = goff[g] + 4 * ne_
-        nmax = max(nmax, ne_)
-    Hd = np.empty(max(goff[ng], 1), np.float32)
-    for g in range(ng):
-        e = gkey[g]
-        o = ptr[e]
-        m = ptr[e + 1] - o
-        _lines(Ht[12 * o:12 * (o + m)], m, gb[g], Hd[goff[g]:goff[g + 1]])
+    av, gid, gkey, goff, Hd, nmax = _group_lines(s, y, k0, k0 + n, gx, gy, x0, y_mid,
+                                                 np.arange(ptr.shape[0] - 1), ptr, Ht)
     tmp = np.empty(max(nmax, 1), np.float32)
     for b in range(nb):
         Yb = Y[b]
@@ -428,32 +441,9 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
             g += 1
             q = q2
     rptr_[ne] = g
-    # the contacts of the run grouped by (slot, lateral coordinate); the lines of every group (_lines)
-    kA, kB = offsets[b0], offsets[b1]
-    nk = kB - kA
-    key = np.empty(max(nk, 1), np.int64)
-    av = np.empty(max(nk, 1))
-    bv = np.empty(max(nk, 1))
-    for k in range(kA, kB):
-        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
-        key[k - kA] = eslot[e]
-        av[k - kA] = a_
-        bv[k - kA] = b_
-    gid = np.empty(max(nk, 1), np.int64)
-    ng, gkey, gb = _groups(key[:nk], bv[:nk], max(ne, 1), gid)
-    goff = np.empty(ng + 1, np.int64)
-    goff[0] = 0
-    nmax = 0
-    for g in range(ng):
-        nq = soff[gkey[g] + 1] - soff[gkey[g]]
-        goff[g + 1] = goff[g] + 4 * nq
-        nmax = max(nmax, nq)
-    Hd = np.empty(max(goff[ng], 1), np.float32)
-    for g in range(ng):
-        sl = gkey[g]
-        q0, q1 = soff[sl], soff[sl + 1]
-        if q1 > q0:
-            _lines(Hc[12 * q0:12 * q1], q1 - q0, gb[g], Hd[goff[g]:goff[g + 1]])
+    # the contacts of the run grouped by (slot, lateral coordinate), and the lines of every group
+    kA = offsets[b0]
+    av, gid, gkey, goff, Hd, nmax = _group_lines(s, y, kA, offsets[b1], gx, gy, x0, y_mid, eslot, soff, Hc)
     tmp = np.empty(max(nmax, 1), np.float32)
     for b in range(b0, b1):
         Yb = Y[b - b0]
