@@ -19,6 +19,11 @@ from the deck centreline, ``deck_force``, ``offsets``):
 * :func:`field_block`: the residual of every output row with the cut-off of the
   :class:`~cosim.bridge.residual.ResidualInfluence`, added in place to the float32 deck fields of
   the envelope (``(k, R)``, one row per step), followed by :func:`envelope_update`.
+
+On a line ``b = const`` of an element the ACM polynomial is a cubic in ``a``, and a wheel keeps its lateral
+position for many steps: the contacts of a block are grouped by element and lateral coordinate
+(:func:`_groups`), each group's four lines of the element's influence are formed once (:func:`_lines`), and
+each contact then costs 4 multiply-adds per output instead of 12 (:func:`_apply`).
 """
 
 from __future__ import annotations
@@ -257,8 +262,8 @@ def field_block(s, y, force, offsets, gx, gy, x0, y_mid, ptr, Ht, rptr, rstart, 
     ``ptr, Ht, rptr, rstart, rlen`` are the influence of a
     :class:`~cosim.bridge.residual.ResidualInfluence` packed by :func:`pack_influence`: element ``e``
     has ``n_e = ptr[e + 1] - ptr[e]`` rows, for ACM term ``j`` the values
-    ``Ht[12 ptr[e] + j n_e : 12 ptr[e] + (j + 1) n_e]`` (so the sum over the 12 terms is a run of
-    vectorised axpys), and its rows form the runs ``rptr[e]:rptr[e + 1]`` of consecutive output rows
+    ``Ht[12 ptr[e] + j n_e : 12 ptr[e] + (j + 1) n_e]`` (so the lines of :func:`_lines` are runs of
+    vectorised sums), and its rows form the runs ``rptr[e]:rptr[e + 1]`` of consecutive output rows
     starting at ``rstart`` with ``rlen`` rows each (rows near an element are a few contiguous stretches of
     the node-major numbering, so the result is added with contiguous, vectorised loads and stores
     instead of a scatter).  The contacts of the block are grouped by element and lateral coordinate: each
