@@ -31,7 +31,8 @@ from cosim.response.correction import _local
 def _power_rows(Ci, b, G):
     """``G[d] = sum over the ACM terms a^d b^e of b^e Ci[term]`` (4, 12): the wheel's consistent loads per unit
     force are ``-sum_d a^d G[d]`` on a line ``b = const`` of an element (:mod:`cosim.numerics.acm` order of the
-    terms: ``a^0``: 1, b, b^2, b^3 (terms 0, 2, 5, 9); ``a^1``: 1, 4, 8, 11; ``a^2``: 3, 7; ``a^3``: 6, 10)."""
+    terms: with ``a^0`` the terms 0, 2, 5, 9 (1, b, b^2, b^3), with ``a^1`` the terms 1, 4, 8, 11, with ``a^2``
+    the terms 3, 7 and with ``a^3`` the terms 6, 10)."""
     b2 = b * b
     b3 = b2 * b
     for j in range(12):
