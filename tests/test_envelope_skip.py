@@ -9,6 +9,9 @@ evaluated (:mod:`cosim.response.envelope_kernel`).  Checked here:
   adversarial modal histories (large offsets, one mode alone, cancelling modes);
 * the residual kernels sum their 12 terms in the stated order (the float32 field sum, the float64 sum
   of the selected outputs), to the bit;
+* a candidate row whose exact modal values plus or minus the residual's bound stay inside its envelope
+  needs no residual (:func:`~cosim.response.envelope_kernel.residual_needed`): checked against residuals
+  added at the bound;
 * envelopes with skipping equal those without to the bit (values and times), modal and with the
   static correction (a moving truck on a plate, the deck-wide cut-off influence), over blocks of
   random sizes across the buffer's flushes, including a flush of one step, while most row-steps are
@@ -205,12 +208,62 @@ def test_skipping_envelope_with_the_static_correction(plate) -> None:
     corr = StaticCorrection(mesh, inf)
     fast = skip_equals_full(mm, corr)
     assert fast.rows_evaluated < 0.4 * fast.rows_total  # measured 0.23
+    # the second stage (residual_needed) passes over part of the candidate rows: their residual is not evaluated
+    assert 0 < fast.rows_near < 0.9 * fast.rows_evaluated
     t = _crossing(mesh, 2000)[0]
     Q = _modal_history(mm, 2000, 5)
     # the residual changed the envelopes (the test exercises it)
     plain = DeckEnvelope(mm, block=512, skip=True)
     _fill(plain, t, Q, None, 4)
     assert not np.array_equal(plain.vmin, fast.vmin)
+
+
+def test_residual_needed_keeps_every_column_that_can_set_an_extreme() -> None:
+    """:func:`~cosim.response.envelope_kernel.residual_needed`: a column it passes over never sets a new extreme,
+    whatever residual within the bound is added by float32 additions (terms of random sizes and signs, added one
+    by one as the kernels do, adversarially at the bound); columns with NaN are kept; a column whose values plus
+    the bound plainly cross the envelope is kept."""
+    rng = np.random.default_rng(5)
+    f32 = np.float32
+    n, nc, R = 40, 300, 1000
+    passed = 0
+    for trial in range(20):
+        idx = np.sort(rng.choice(R, nc, replace=False)).astype(np.int64)
+        scale = 10.0 ** rng.integers(-6, 6)
+        Y = (scale * (rng.standard_normal((n, nc)) + rng.uniform(-3, 3, nc))).astype(np.float32)
+        vmin = np.full(R, -np.inf)
+        vmax = np.full(R, np.inf)
+        y64 = Y.astype(np.float64)
+        vmax[idx] = y64.max(axis=0) + scale * rng.uniform(0.0, 0.5, nc)
+        vmin[idx] = y64.min(axis=0) - scale * rng.uniform(0.0, 0.5, nc)
+        extra = np.zeros(R)
+        extra[idx] = scale * rng.uniform(0.0, 0.4, nc) * (rng.uniform(size=nc) < 0.9)
+        pmax = int(rng.integers(0, 9))
+        if trial == 3:
+            Y[5, 7] = np.nan
+        keep = np.zeros(nc, np.uint8)
+        count = ek.residual_needed(Y, idx, vmin, vmax, extra, pmax, keep)
+        assert count == int(keep.sum())
+        if trial == 3:
+            assert keep[7] == 1
+        # a residual within the bound: pmax + 1 float32 terms whose magnitudes sum to extra, all of one sign
+        # (the largest push) or of random signs, added one by one
+        for sign in (1.0, -1.0, 0.0):
+            Z = Y.copy()
+            w = rng.uniform(size=(pmax + 1, nc))
+            w /= w.sum(axis=0)
+            sg = np.full((pmax + 1, n, nc), sign) if sign else rng.choice([-1.0, 1.0], (pmax + 1, n, nc))
+            for j in range(pmax + 1):
+                Z = Z + (sg[j] * (w[j] * extra[idx])).astype(np.float32)
+            z64 = Z.astype(np.float64)
+            gone = keep == 0
+            assert np.all(z64.max(axis=0)[gone] <= vmax[idx][gone])
+            assert np.all(z64.min(axis=0)[gone] >= vmin[idx][gone])
+        passed += int((keep == 0).sum())
+        # crossing columns are kept
+        cross = (y64.max(axis=0) + extra[idx] > vmax[idx]) | (y64.min(axis=0) - extra[idx] < vmin[idx])
+        assert np.all(keep[cross] == 1)
+    assert passed > 500  # the test exercised columns passed over
 
 
 def test_residual_kernels_sum_the_terms_in_order() -> None:

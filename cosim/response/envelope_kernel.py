@@ -168,3 +168,47 @@ def update_cols(Y, idx, T, t0, vmin, vmax, tmin, tmax):
         if hi > vmax[r]:
             vmax[r] = hi
             tmax[r] = T[t0 + imax[c]]
+
+
+@njit(cache=True, nogil=True)
+def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
+    """Mark (``keep[c] = 1``, else 0) the columns of ``Y`` whose row may still set a new extreme once a residual is
+    added to them; return how many.
+
+    ``Y`` (n, nc) float32 holds the fields of the rows ``idx`` over a run of steps as computed so far (the
+    modal product; with tiles, then also the near field), and what is still to be added to row ``r`` at a step
+    is a sum of float32 terms whose magnitudes add up to at most ``extra[r]`` (the bounds of
+    :func:`block_candidates`), added to ``Y`` by at most ``pmax + 1`` float32 additions.  Their computed result
+    at step ``t`` lies within ``Y_t -+ (extra (1 + 1e-5) + 1.01 (pmax + 2) u (max_t |Y_t| + extra))`` (the
+    recursive-summation bound, Higham 2002, eq. 4.4); a column whose interval over the run stays inside the
+    row's running ``[min, max]`` cannot set a new (strict) extreme, so its residual need not be evaluated and the
+    envelopes keep the bits of evaluating it.  Columns with a value that is not a number are kept.
+    """
+    n, nc = Y.shape
+    bmin = np.empty(nc, np.float32)
+    bmax = np.empty(nc, np.float32)
+    bad = np.zeros(nc, np.bool_)
+    Y0 = Y[0]
+    for c in range(nc):
+        bmin[c] = Y0[c]
+        bmax[c] = Y0[c]
+    for j in range(n):
+        Yj = Y[j]
+        for c in range(nc):
+            v = Yj[c]
+            bad[c] |= v != v
+            bmin[c] = min(bmin[c], v)
+            bmax[c] = max(bmax[c], v)
+    u = 2.0 ** -24
+    count = 0
+    for c in range(nc):
+        r = idx[c]
+        lo = np.float64(bmin[c])
+        hi = np.float64(bmax[c])
+        ex = extra[r] * (1.0 + 1e-5)
+        w = ex + (pmax + 2) * u * (max(abs(lo), abs(hi)) + ex) * 1.01
+        inside = (hi + w <= vmax[r]) and (lo - w >= vmin[r])
+        k = not inside or bad[c]
+        keep[c] = k
+        count += k
+    return count

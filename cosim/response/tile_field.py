@@ -197,17 +197,21 @@ def tile_add(Y, idx, i0, i1, offsets, U, row_tile, C, k, n_tiles):
     steps ``t`` of ``i0 .. i1 - 1`` that have contacts; ``T`` the row's tile.
 
     The rows of ``idx`` are taken tile by tile (each tile's basis rows gathered transposed, so the sum for
-    all its rows at a step is a run of vectorised axpys); every value has the bits of the plain loop.
+    all its rows at a step is a run of vectorised axpys); every value has the bits of the plain loop.  A column
+    whose ``idx`` is negative is left as it is (its far field is not needed).
     """
     nc = idx.shape[0]
     count = np.zeros(n_tiles + 1, np.int64)
     for c in range(nc):
-        count[row_tile[idx[c]] + 1] += 1
+        if idx[c] >= 0:
+            count[row_tile[idx[c]] + 1] += 1
     for T in range(n_tiles):
         count[T + 1] += count[T]
     cols = np.empty(nc, np.int64)
     fill = count[:n_tiles].copy()
     for c in range(nc):
+        if idx[c] < 0:
+            continue
         T = row_tile[idx[c]]
         cols[fill[T]] = c
         fill[T] += 1
