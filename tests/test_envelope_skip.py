@@ -9,9 +9,9 @@ evaluated (:mod:`cosim.response.envelope_kernel`).  Checked here:
   adversarial modal histories (large offsets, one mode alone, cancelling modes);
 * the residual kernels sum their 12 terms in the stated order (the float32 field sum, the float64 sum
   of the selected outputs), to the bit;
-* a candidate row whose exact modal values plus or minus the residual's bound stay inside its envelope
-  needs no residual (:func:`~cosim.response.envelope_kernel.residual_needed`): checked against residuals
-  added at the bound;
+* a candidate row whose values so far plus or minus the bound of what is still to be added stay inside its
+  envelope needs no more (:func:`~cosim.response.envelope_kernel.residual_needed`, used for the tiled far
+  field): checked against residuals added at the bound;
 * envelopes with skipping equal those without to the bit (values and times), modal and with the
   static correction (a moving truck on a plate, the deck-wide cut-off influence), over blocks of
   random sizes across the buffer's flushes, including a flush of one step, while most row-steps are
@@ -208,8 +208,6 @@ def test_skipping_envelope_with_the_static_correction(plate) -> None:
     corr = StaticCorrection(mesh, inf)
     fast = skip_equals_full(mm, corr)
     assert fast.rows_evaluated < 0.4 * fast.rows_total  # measured 0.23
-    # the second stage (residual_needed) passes over part of the candidate rows: their residual is not evaluated
-    assert 0 < fast.rows_near < 0.9 * fast.rows_evaluated
     t = _crossing(mesh, 2000)[0]
     Q = _modal_history(mm, 2000, 5)
     # the residual changed the envelopes (the test exercises it)

@@ -175,15 +175,14 @@ def test_kernels_with_wandering_and_shared_contacts(plate) -> None:
 
 def test_skipping_envelope_with_the_tiled_far_field(plate) -> None:
     """A truck crossing the plate with the tiled correction: the same bits with and without skipping, rows
-    skipped (and, of the candidate rows, some need no near field and more no far field); the far field changed
-    the envelopes."""
+    skipped (and some candidate rows need no far field); the far field changed the envelopes."""
     st, mm, solver = plate
     mesh = st.mesh
     near, far = rt.build_tiles(st, mm, TILE, rank=6, solver=solver)
     fast = skip_equals_full(mm, StaticCorrection(mesh, near, tiles=far))
     assert fast.rows_evaluated < 0.6 * fast.rows_total
-    # the later stages pass over candidate rows: near field on fewer rows than the modal product, far on fewer still
-    assert 0 < fast.rows_far < fast.rows_near < fast.rows_evaluated
+    # the far field is evaluated on part of the candidate rows only (residual_needed)
+    assert 0 < fast.rows_far < 0.9 * fast.rows_evaluated
     near_only = skip_equals_full(mm, StaticCorrection(mesh, near))
     assert not np.array_equal(near_only.vmax, fast.vmax)
 

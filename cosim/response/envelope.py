@@ -106,17 +106,15 @@ class DeckEnvelope:
             self._acc = np.zeros(E)
         self.rows_evaluated = 0  # row-steps evaluated, for the work saved by skipping
         self.rows_total = 0
-        self.rows_near = 0  # row-steps whose residual was evaluated (near field; with tiles also rows_far)
-        self.rows_far = 0
-        self._keep = np.zeros(R, np.uint8)  # scratch of the skipping flush: rows that still need their residual
-        self._keep_far = np.zeros(R, np.uint8)
+        self.rows_far = 0  # row-steps whose tiled far field was evaluated
+        self._keep = np.zeros(R, np.uint8)  # scratch of the skipping flush: rows that still need their far field
         self._far = np.zeros(R)  # the far field's bound per row over a run (tiles)
         # work buffers of the skipping flush (:meth:`_product`; contents are scratch, not state)
         self._work_a = np.empty(0, np.float32)
         self._work_y = np.empty(0, np.float32)
 
     _STATE = ("Q", "T", "k", "vmin", "vmax", "tmin", "tmax", "_mark", "_col", "_extra", "_eslot", "_els", "_Fe",
-              "_acc", "rows_evaluated", "rows_total", "rows_near", "rows_far")
+              "_acc", "rows_evaluated", "rows_total", "rows_far")
 
     def get_state(self) -> dict:
         """Plain-data state (:mod:`cosim.core.state`): the buffered steps not yet evaluated, the running
@@ -232,15 +230,7 @@ class DeckEnvelope:
             Y = self._product(i0, i1, idx)  # (n, nc) float32 BLAS-3: the bits of the product on all rows
             if corr is not None and ne:
                 t0 = time.perf_counter()
-                # the residual only where it can matter: the modal values are exact now, so a row whose values
-                # plus or minus the residual's bound stay inside its envelope needs no residual
-                keep = self._keep[:len(idx)]
-                ek.residual_needed(Y, idx, self.vmin, self.vmax, self._extra, pmax, keep)
-                if dup:
-                    keep[:] = keep.max()
-                kept = np.flatnonzero(keep)
-                self.rows_near += (i1 - i0) * len(kept)
-                self._col[idx[kept]] = kept
+                self._col[idx] = np.arange(len(idx))
                 soff, pos, cols = select_positions(self._els, ne, ptr, rptr, rstart, rlen, self._col)
                 t1 = time.perf_counter()
                 field_block_sel(s, y, f, offsets, i0, i1, corr.gx, corr.gy, corr.x0, corr.y_mid, ptr, Ht, self._eslot,
@@ -250,12 +240,12 @@ class DeckEnvelope:
                 t_corr += t2 - t0
                 tm["select"] = tm.get("select", 0.0) + t1 - t0
                 tm["field_sel"] = tm.get("field_sel", 0.0) + t2 - t1
-                if self.tiles is not None and len(kept):
+                if self.tiles is not None:
                     tp = corr._tile_pack
-                    # and the far field only where it can still matter, now that the near field is in
-                    keep_far = self._keep_far[:len(idx)]
+                    # the far field only where it can still matter: the modal and near parts are in now, so a
+                    # row whose values plus or minus the far field's bound stay inside its envelope needs none
+                    keep_far = self._keep[:len(idx)]
                     ek.residual_needed(Y, idx, self.vmin, self.vmax, self._far, 0, keep_far)
-                    keep_far &= keep
                     if dup:
                         keep_far[:] = keep_far.max()
                     idx_far = np.where(keep_far != 0, idx, -1)

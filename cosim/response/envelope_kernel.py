@@ -175,10 +175,14 @@ def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
     """Mark (``keep[c] = 1``, else 0) the columns of ``Y`` whose row may still set a new extreme once a residual is
     added to them; return how many.
 
-    ``Y`` (n, nc) float32 holds the fields of the rows ``idx`` over a run of steps as computed so far (the
-    modal product; with tiles, then also the near field), and what is still to be added to row ``r`` at a step
-    is a sum of float32 terms whose magnitudes add up to at most ``extra[r]`` (the bounds of
-    :func:`block_candidates`), added to ``Y`` by at most ``pmax + 1`` float32 additions.  Their computed result
+    ``Y`` (n, nc) float32 holds the fields of the rows ``idx`` over a run of steps as computed so far, and what
+    is still to be added to row ``r`` at a step is a sum of float32 terms whose magnitudes add up to at most
+    ``extra[r]``, added to ``Y`` by at most ``pmax + 1`` float32 additions.  The skipping envelope uses it for the
+    tiled far field (:func:`cosim.response.tile_field.tile_add`, ``pmax = 0``, ``extra`` its bound
+    :func:`~cosim.response.tile_field.tile_bound`) once the modal product and the near field are in: about 70 %
+    of the candidate row-steps of the main job then need no far field.  (Before the near field, with the whole
+    residual's bound, it passes over about half of the default's candidate row-steps, but those hold few
+    influence entries: the near field's kernel took as long, so it is not used there.)  Their computed result
     at step ``t`` lies within ``Y_t -+ (extra (1 + 1e-5) + 1.01 (pmax + 2) u (max_t |Y_t| + extra))`` (the
     recursive-summation bound, Higham 2002, eq. 4.4); a column whose interval over the run stays inside the
     row's running ``[min, max]`` cannot set a new (strict) extreme, so its residual need not be evaluated and the
