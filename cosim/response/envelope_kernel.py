@@ -189,13 +189,9 @@ def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
     envelopes keep the bits of evaluating it.  Columns with a value that is not a number are kept.
     """
     n, nc = Y.shape
-    bmin = np.empty(nc, np.float32)
-    bmax = np.empty(nc, np.float32)
+    bmin = np.full(nc, np.inf, np.float32)  # (n >= 1: every column takes its values below; NaN counted in bad)
+    bmax = np.full(nc, -np.inf, np.float32)
     bad = np.zeros(nc, np.bool_)
-    Y0 = Y[0]
-    for c in range(nc):
-        bmin[c] = Y0[c]
-        bmax[c] = Y0[c]
     for j in range(n):
         Yj = Y[j]
         for c in range(nc):
