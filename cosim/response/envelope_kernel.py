@@ -177,16 +177,18 @@ def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
 
     ``Y`` (n, nc) float32 holds the fields of the rows ``idx`` over a run of steps as computed so far, and what
     is still to be added to row ``r`` at a step is a sum of float32 terms whose magnitudes add up to at most
-    ``extra[r]``, added to ``Y`` by at most ``pmax + 1`` float32 additions.  The skipping envelope uses it for the
-    tiled far field (:func:`cosim.response.tile_field.tile_add`, ``pmax = 0``, ``extra`` its bound
-    :func:`~cosim.response.tile_field.tile_bound`) once the modal product and the near field are in: about 70 %
-    of the candidate row-steps of the main job then need no far field.  (Before the near field, with the whole
-    residual's bound, it passes over about half of the default's candidate row-steps, but those hold few
-    influence entries: the near field's kernel took as long, so it is not used there.)  Their computed result
-    at step ``t`` lies within ``Y_t -+ (extra (1 + 1e-5) + 1.01 (pmax + 2) u (max_t |Y_t| + extra))`` (the
+    ``extra[r]``, added to ``Y`` by at most ``pmax + 1`` float32 additions.  Their computed result at step ``t``
+    lies within ``Y_t -+ (extra (1 + 1e-5) + 1.01 (pmax + 2) u (max_t |Y_t| + extra))`` (the
     recursive-summation bound, Higham 2002, eq. 4.4); a column whose interval over the run stays inside the
     row's running ``[min, max]`` cannot set a new (strict) extreme, so its residual need not be evaluated and the
     envelopes keep the bits of evaluating it.  Columns with a value that is not a number are kept.
+
+    The skipping envelope uses it for the tiled far field (:func:`cosim.response.tile_field.tile_add`,
+    ``pmax = 0``, ``extra`` its bound :func:`~cosim.response.tile_field.tile_bound`) once the modal product and
+    the near field are in: about 70 % of the candidate row-steps of the main job then need no far field.
+    (Before the near field, with the whole residual's bound, it passes over about half of the default's
+    candidate row-steps, but those hold few influence entries: the near field's kernel took as long, so it is
+    not used there.)
     """
     n, nc = Y.shape
     bmin = np.full(nc, np.inf, np.float32)  # (n >= 1: every column takes its values below; NaN counted in bad)
