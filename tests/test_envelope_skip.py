@@ -222,7 +222,6 @@ def test_residual_needed_keeps_every_column_that_can_set_an_extreme() -> None:
     by one as the kernels do, adversarially at the bound); columns with NaN are kept; a column whose values plus
     the bound plainly cross the envelope is kept."""
     rng = np.random.default_rng(5)
-    f32 = np.float32
     n, nc, R = 40, 300, 1000
     passed = 0
     for trial in range(20):

@@ -198,7 +198,7 @@ def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
         Yj = Y[j]
         for c in range(nc):
             v = Yj[c]
-            bad[c] |= v != v
+            bad[c] |= np.isnan(v)
             bmin[c] = min(bmin[c], v)
             bmax[c] = max(bmax[c], v)
     u = 2.0 ** -24
