@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -108,7 +109,12 @@ def test_divergence_names_step_time_and_vehicle() -> None:
 
 
 @pytest.mark.sumo
-def test_interrupt_leaves_a_valid_partial_file(tmp_path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_interrupt_leaves_a_valid_partial_file(tmp_path, signum: int) -> None:
+    """Ctrl-C or a scheduler's SIGTERM in the middle of SUMO traffic and compiled kernels: exit code 128 + signal,
+    a partial file marked incomplete with where it stopped, and a checkpoint of that step for ``--resume``."""
+    from cosim.pipeline.checkpoint import checkpoint_path, read_checkpoint
+
     out = tmp_path / "int.h5"
     env = dict(os.environ)
     proc = subprocess.Popen(
@@ -127,11 +133,17 @@ def test_interrupt_leaves_a_valid_partial_file(tmp_path) -> None:
             pass
     assert streaming and proc.poll() is None, "the run must be streaming (and not finished) when interrupted"
     time.sleep(2.0)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=300)
-    assert proc.returncode == 130, err.decode()[-2000:]
+    assert proc.returncode == 128 + signum, err.decode()[-2000:]
     assert not out.exists() and partial.exists()
     with h5py.File(partial) as f:
         assert not f.attrs["complete"]
-        assert "KeyboardInterrupt" in f.attrs["error"]
+        error = str(f.attrs["error"])
         assert len(f["time"]) > 0 and np.isfinite(f["modal/q"][...]).all()
+    name = signal.Signals(signum).name
+    m = re.fullmatch(rf"Interrupted: {name}: stopped after step (\d+) \(t = ([0-9.]+) s\); checkpoint written, "
+                     r"--resume continues from there", error)
+    assert m, error
+    cp = read_checkpoint(checkpoint_path(out))  # the stop's own checkpoint (the first due one is at 60 s)
+    assert cp.step == int(m[1]) and cp.time == pytest.approx(float(m[2])) and 0.0 < cp.time < 60.0

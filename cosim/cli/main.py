@@ -27,6 +27,7 @@ from pathlib import Path
 
 from cosim import __version__
 from cosim.core.errors import ConfigError, CosimError
+from cosim.pipeline.stop import Interrupted, interrupt_in
 
 log = logging.getLogger("cosim")
 
@@ -252,12 +253,23 @@ def main(argv: list[str] | None = None) -> int:
     except OutputExistsError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("cosim: interrupted; partial results (if any) were kept, marked incomplete", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     except CosimError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 1
+    except SystemError as exc:  # an interrupt inside a compiled kernel's call back into Python
+        interrupt = interrupt_in(exc)
+        if interrupt is None:
+            raise
+        return _interrupted(interrupt)
+
+
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    """Report an interrupt; the exit code of the signal (130 for Ctrl-C, 143 for SIGTERM)."""
+    print(f"cosim: interrupted ({exc or 'SIGINT'}); partial results (if any) were kept, marked incomplete",
+          file=sys.stderr)
+    return exc.exit_code if isinstance(exc, Interrupted) else 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -245,6 +245,7 @@ class Checkpointer:
         self.digest = digest
         self.next = (start // self.every_steps + 1) * self.every_steps
         self.written = 0
+        self.last: int | None = None
 
     def due(self, kb: int) -> bool:
         """A checkpoint is due after a block ending at step ``kb``."""
@@ -256,6 +257,7 @@ class Checkpointer:
         state = run_state(run, bound)
         write_checkpoint(self.path, kb, kb * self.dt, self.digest, run.writer.rows(), state)
         self.written += 1
+        self.last = kb
         while self.next <= kb:
             self.next += self.every_steps
         log.debug("checkpoint at step %d (t = %.3f s): %s", kb, kb * self.dt, self.path)

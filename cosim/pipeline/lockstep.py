@@ -48,6 +48,7 @@ from cosim.pipeline.setup import (
     warmup_steps,
 )
 from cosim.pipeline.site import site_outputs
+from cosim.pipeline.stop import Interrupted, StopOnSignal
 from cosim.response.recorders import ResponseRecorder
 from cosim.response.sampling import OutputSampler
 from cosim.response.traffic import TrafficRecorder
@@ -293,7 +294,7 @@ def wheel_load_classes(scenario: Scenario, source: Any = None) -> tuple[list[str
         wheels.append(vm.n_wheels)
         if vm.name not in names:
             names.append(vm.name)
-    for vm in getattr(source, "record_models", lambda: [])():
+    for vm in getattr(source, "record_models", list)():
         wheels.append(vm.n_wheels)
         if vm.name not in names:
             names.append(vm.name)
@@ -330,60 +331,85 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
     DivergenceError
         Non-finite bridge response, or a bridge energy far above the static energy of the vehicles
         present (:class:`EnergyBound`).
+    Interrupted
+        SIGINT or SIGTERM during the loop: raised at the end of the block it arrived in, after a
+        checkpoint of that step (when checkpoints are on).
     """
-    clock, source, fleet, integ = run.clock, run.source, run.fleet, run.integ
-    dt, rate = clock.dt, run.scenario.output.rate
+    clock, integ = run.clock, run.integ
     timers = np.zeros(4)
     bound = EnergyBound(run.inputs.modal, integ.bridge_energy())
     k = 1
     if run.resumed is not None:
         k = run.resumed[0] + 1
         bound.e0, bound.w_max = run.resumed[1], run.resumed[2]
-    ck = run.checkpointer
     bar = tqdm(total=clock.n_steps, initial=k - 1, desc="cosim", unit="step", disable=not progress, leave=False,
                mininterval=0.5)
-    while k <= clock.n_steps:
-        c0 = time.perf_counter()
-        while source.step_index - run.m0 < clock.traffic_steps(k):
-            source.step()
-            run.traffic.record(source.current)
-        frame = source.frame_at(clock.traffic_time(k))  # vehicles enter and leave here, at the block's first step
-        fleet.sync(frame)
-        kb = clock.block_end(k)
-        fast = fast_kinematics(source, frame, fleet.rows, clock.traffic_time(kb)) if kb > k else None
-        if fast is None:
-            kb = k
-        c1 = time.perf_counter()
-        kin = np.empty((kb - k + 1, 3, integ.count))
-        kin[0, 0], kin[0, 1], kin[0, 2] = fleet.kinematics(frame)
-        many = getattr(fast, "many", None)  # the whole block in one call, when the source offers it
-        if many is not None and kb > k:
-            # the times of clock.traffic_time(k + b), b = 1 .. kb - k (the same float arithmetic)
-            many(clock.t0 + (k + np.arange(1, kb - k + 1)) * clock.dt, kin[1:])
-        else:
-            for b in range(1, kb - k + 1):  # inside the traffic step: the same vehicles, positions only
-                kin[b] = fast(clock.traffic_time(k + b))
-        c2 = time.perf_counter()
-        res = integ.step_block(kin)
-        c3 = time.perf_counter()
-        times = (k + np.arange(kb - k + 1)) * dt
-        due = run.sampler.due_block(k, kb)
-        if run.deck is not None:
-            run.deck.add_block(k, times, res, due)
-        run.response.record_block(integ, k, res, due, rate, times)
-        run.wheel_loads.update()
-        run.stats.steps_with_load += int(np.count_nonzero(np.diff(res.offsets[: kb - k + 2])))
-        _check_divergence(integ, res, k, kb, dt, bound)
-        run.writer.tick()
-        if ck is not None and kb < clock.n_steps and ck.due(kb):  # after a flush: its rows are on disk
-            ck.write(run, kb, bound)
-        c4 = time.perf_counter()
-        timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
-        bar.update(kb - k + 1)
-        k = kb + 1
+    with StopOnSignal() as stop:  # Ctrl-C and SIGTERM end the block first (cosim.pipeline.stop)
+        while k <= clock.n_steps:
+            k_next = _block(run, k, bound, timers)
+            bar.update(k_next - k)
+            k = k_next
+            if stop.requested and k <= clock.n_steps:  # in the last block: the run finishes instead
+                bar.close()
+                raise _stopped(run, stop, k - 1, bound)
     bar.close()
-    integ.check_finite(clock.n_steps, clock.n_steps * dt)
+    integ.check_finite(clock.n_steps, clock.n_steps * clock.dt)
     return timers
+
+
+def _stopped(run: CoupledRun, stop: StopOnSignal, kb: int, bound: EnergyBound) -> Interrupted:
+    """After a signal: a checkpoint of step ``kb`` (when checkpoints are on), and the exception to raise."""
+    ck = run.checkpointer
+    where = f"after step {kb} (t = {kb * run.clock.dt:.6f} s)"
+    if ck is not None:
+        if ck.last != kb:
+            ck.write(run, kb, bound)
+        where += "; checkpoint written, --resume continues from there"
+    return stop.interrupted(where)
+
+
+def _block(run: CoupledRun, k: int, bound: EnergyBound, timers: np.ndarray) -> int:
+    """One block of the loop, from step ``k`` (:func:`run_lockstep`); returns the next block's first step."""
+    clock, source, fleet, integ = run.clock, run.source, run.fleet, run.integ
+    dt, rate = clock.dt, run.scenario.output.rate
+    ck = run.checkpointer
+    c0 = time.perf_counter()
+    while source.step_index - run.m0 < clock.traffic_steps(k):
+        source.step()
+        run.traffic.record(source.current)
+    frame = source.frame_at(clock.traffic_time(k))  # vehicles enter and leave here, at the block's first step
+    fleet.sync(frame)
+    kb = clock.block_end(k)
+    fast = fast_kinematics(source, frame, fleet.rows, clock.traffic_time(kb)) if kb > k else None
+    if fast is None:
+        kb = k
+    c1 = time.perf_counter()
+    kin = np.empty((kb - k + 1, 3, integ.count))
+    kin[0, 0], kin[0, 1], kin[0, 2] = fleet.kinematics(frame)
+    many = getattr(fast, "many", None)  # the whole block in one call, when the source offers it
+    if many is not None and kb > k:
+        # the times of clock.traffic_time(k + b), b = 1 .. kb - k (the same float arithmetic)
+        many(clock.t0 + (k + np.arange(1, kb - k + 1)) * clock.dt, kin[1:])
+    else:
+        for b in range(1, kb - k + 1):  # inside the traffic step: the same vehicles, positions only
+            kin[b] = fast(clock.traffic_time(k + b))
+    c2 = time.perf_counter()
+    res = integ.step_block(kin)
+    c3 = time.perf_counter()
+    times = (k + np.arange(kb - k + 1)) * dt
+    due = run.sampler.due_block(k, kb)
+    if run.deck is not None:
+        run.deck.add_block(k, times, res, due)
+    run.response.record_block(integ, k, res, due, rate, times)
+    run.wheel_loads.update()
+    run.stats.steps_with_load += int(np.count_nonzero(np.diff(res.offsets[: kb - k + 2])))
+    _check_divergence(integ, res, k, kb, dt, bound)
+    run.writer.tick()
+    if ck is not None and kb < clock.n_steps and ck.due(kb):  # after a flush: its rows are on disk
+        ck.write(run, kb, bound)
+    c4 = time.perf_counter()
+    timers += (c1 - c0, c2 - c1, c3 - c2, c4 - c3)
+    return kb + 1
 
 
 DIVERGENCE_FACTOR: float = 1.0e6

@@ -34,6 +34,7 @@ from cosim.pipeline.setup import (
     results_attrs,
     results_path,
 )
+from cosim.pipeline.stop import interrupt_in
 from cosim.response.recorders import ResponseRecorder
 from cosim.scenario.model import Scenario
 
@@ -104,7 +105,7 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
             if run is not None:
                 run.response.flush()
         finally:
-            writer.fail(exc)
+            writer.fail(interrupt_in(exc) or exc)  # an interrupt wrapped by a compiled kernel: the interrupt
             source.close()
         raise
     source.close()
