@@ -452,3 +452,77 @@ def test_study_on_an_existing_cluster_by_address_and_by_scheduler_file(tmp_path)
             assert a["extreme_emtl"] == b["extreme_emtl"] and a["max_damage_per_hour"] == b["max_damage_per_hour"]
         with Client(cluster) as c:
             assert len(c.scheduler_info()["workers"]) == 1  # still up
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (from /proc)."""
+    parent: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parent[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+    out: set[int] = set()
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        out.update(kids)
+        todo += kids
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_sigterm_stops_a_study_cleanly(tmp_path) -> None:
+    """SIGTERM to ``cosim study`` (what a batch scheduler sends) while a run is in progress: exit code 143,
+    the Dask workers gone, the study lock released, the running run's partial file readable and incomplete."""
+    from cosim.io.reader import Results
+
+    text = study_text('road.roughness = ["very_good", "good"]', 'name = "term"', "run.duration = 600.0",
+                      scenario=PROTO.as_posix())
+    path = tmp_path / "term.toml"
+    path.write_text(text.replace("run.duration = 1.0\n", ""))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "-q", "study", str(path), "--workers", "1",
+                             "-d", str(out), "--no-figures"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    def streaming() -> bool:  # a run past its setup: results on disk
+        for p in (out / "runs").glob("*.partial.h5"):
+            try:
+                with Results(p) as r:
+                    return len(r.get("time")) > 100
+            except (OSError, KeyError):
+                pass
+        return False
+
+    t_end = time.monotonic() + 240
+    while proc.poll() is None and time.monotonic() < t_end and not streaming():
+        time.sleep(0.2)
+    assert proc.poll() is None and streaming(), proc.stderr.read().decode()[-2000:]
+    kids = _descendants(proc.pid)
+    assert kids, "the study runs its work in child processes"
+    t_kill = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    print(f"streaming after {t_kill - t_end + 240:.1f} s; stopped {time.monotonic() - t_kill:.1f} s after SIGTERM")
+    assert proc.returncode == 143, err.decode()[-2000:]
+    t_end = time.monotonic() + 30
+    while time.monotonic() < t_end and any(_alive(p) for p in kids):
+        time.sleep(0.2)
+    assert not [p for p in kids if _alive(p)], "worker processes outlived the study"
+    assert not (out / "study.lock").exists()
+    partial = list((out / "runs").glob("*.partial.h5"))
+    assert len(partial) == 1  # the run in progress: its worker was stopped with the cluster
+    with Results(partial[0]) as r:
+        assert r.status == "killed" and len(r.get("time")) > 0
+
+
+def _alive(pid: int) -> bool:
+    """A process that exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

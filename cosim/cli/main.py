@@ -27,7 +27,7 @@ from pathlib import Path
 
 from cosim import __version__
 from cosim.core.errors import ConfigError, CosimError
-from cosim.pipeline.stop import Interrupted, interrupt_in
+from cosim.pipeline.stop import Interrupted, TerminateAsInterrupt, interrupt_in
 
 log = logging.getLogger("cosim")
 
@@ -245,8 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _setup_logging(args.verbose, args.quiet)
     try:
-        _check_environment()
-        return COMMANDS[args.command](args)
+        with TerminateAsInterrupt():  # SIGTERM cleans up as Ctrl-C does (cosim.pipeline.stop)
+            _check_environment()
+            return COMMANDS[args.command](args)
     except ConfigError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2

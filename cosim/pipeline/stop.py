@@ -12,6 +12,11 @@ was asked for, the loop ends the block it is in, writes a checkpoint of that ste
 loses nothing) and raises :class:`Interrupted` (a :class:`KeyboardInterrupt`); a second signal
 stops at once, as Python's own handler would.  The previous handlers come back on exit.  Outside
 the main thread (a study's worker threads) signals cannot be taken and the guard does nothing.
+
+Outside the loop (set-up, finish, ``cosim study``, ``cosim traffic``) :class:`TerminateAsInterrupt`, which the
+command line holds around every command, makes SIGTERM raise :class:`Interrupted` at once, as Ctrl-C raises
+:class:`KeyboardInterrupt`: the same clean-up runs (a partial file marked incomplete, a study's Dask cluster
+closed and its lock released) instead of the process vanishing.
 """
 
 from __future__ import annotations
@@ -125,3 +130,29 @@ class StopOnSignal:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.restore()
+
+
+class TerminateAsInterrupt:
+    """Context manager: SIGTERM raises :class:`Interrupted` at once (as Python's SIGINT handler raises
+    :class:`KeyboardInterrupt`), so that ``finally`` blocks and the partial-file marking run; the previous
+    handler comes back on exit.  Does nothing outside the main thread."""
+
+    def __init__(self) -> None:
+        self._previous: Any = None
+        self.active = False
+
+    @staticmethod
+    def _handle(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signum, f"{signal_name(signum)} received")
+
+    def __enter__(self) -> Self:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._handle)
+            self.active = True
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if self.active:
+            signal.signal(signal.SIGTERM, self._previous if self._previous is not None else signal.SIG_DFL)
+            self.active = False
