@@ -394,40 +394,51 @@ def test_an_edited_input_file_changes_the_scenario_hash(tmp_path) -> None:
     assert scenario_key(plain.to_toml(), plain) == hashlib.sha256(plain.to_toml().encode()).hexdigest()[:16]
 
 
-@pytest.mark.e2e
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_stops_at_the_end_of_its_block_with_a_checkpoint_there(tmp_path, monkeypatch,
-                                                                         signum: int) -> None:
-    """SIGINT or SIGTERM at step 1234 (inside the traffic step of steps 1201 .. 1250, off every checkpoint of
-    ``checkpoint_every = 5``): the loop ends that block, writes a checkpoint of step 1250 and raises
-    :class:`~cosim.pipeline.stop.Interrupted`; ``--resume`` from it gives the uninterrupted run's file."""
+def _signal_at(monkeypatch, step: int, signum: int, call):
+    """``call()`` with ``signum`` sent to this process in the block that holds structural step ``step``;
+    returns what ``call`` returned (or raised) and the end of that block."""
     from cosim.pipeline import lockstep
-    from cosim.pipeline.stop import Interrupted
 
-    sc, ref, _ = _scenario(tmp_path, LISTED, "ref", every=5.0)
-    _run(sc, ref)
-    sc, out, _ = _scenario(tmp_path, LISTED, "run", every=5.0)
     check = lockstep._check_divergence
     sent: list[int] = []
 
-    def signal_at_1234(integ, res, k, kb, dt, bound) -> None:
+    def signal_in_block(integ, res, k, kb, dt, bound) -> None:
         check(integ, res, k, kb, dt, bound)
-        if k <= 1234 <= kb:
+        if k <= step <= kb:
             sent.append(kb)
             os.kill(os.getpid(), signum)
 
     def untaken(num, frame):  # the signal not taken by the loop: fail here, not kill the test process
         raise RuntimeError(f"signal {num} reached the handler from before the run")
 
-    monkeypatch.setattr(lockstep, "_check_divergence", signal_at_1234)
+    monkeypatch.setattr(lockstep, "_check_divergence", signal_in_block)
     previous = signal.signal(signum, untaken)
     try:
-        with pytest.raises(Interrupted, match=r"stopped after step 1250 \(t = 2\.500000 s\); checkpoint written") as ei:
-            _run(sc, out)
+        return call(), sent
+    except BaseException as exc:  # noqa: BLE001 - handed to the test
+        return exc, sent
     finally:
         signal.signal(signum, previous)
-    monkeypatch.setattr(lockstep, "_check_divergence", check)
-    assert sent == [1250] and ei.value.signum == signum
+        monkeypatch.setattr(lockstep, "_check_divergence", check)
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_stops_at_the_end_of_its_block_with_a_checkpoint_there(tmp_path, monkeypatch,
+                                                                         signum: int) -> None:
+    """SIGINT or SIGTERM at step 1234 (inside the traffic step of steps 1201 .. 1250, off every checkpoint of
+    ``checkpoint_every = 5``): the loop ends that block, writes a checkpoint of step 1250 and raises
+    :class:`~cosim.pipeline.stop.Interrupted`; ``--resume`` from it gives the uninterrupted run's file.  In the
+    last block (steps 3951 .. 4000) the run is finished instead."""
+    from cosim.pipeline.stop import Interrupted
+
+    sc, ref, _ = _scenario(tmp_path, LISTED, "ref", every=5.0)
+    _run(sc, ref)
+    sc, out, _ = _scenario(tmp_path, LISTED, "run", every=5.0)
+    exc, sent = _signal_at(monkeypatch, 1234, signum, lambda: _run(sc, out))
+    assert isinstance(exc, Interrupted) and exc.signum == signum and sent == [1250]
+    assert str(exc).endswith("stopped after step 1250 (t = 2.500000 s); checkpoint written, --resume continues "
+                             "from there")
     cp = ckp.read_checkpoint(ckp.checkpoint_path(out))
     assert cp.step == 1250
     with Results(partial_path(out)) as r:
@@ -436,3 +447,8 @@ def test_a_signal_stops_at_the_end_of_its_block_with_a_checkpoint_there(tmp_path
         assert len(r.get("time")) == cp.rows["time"] + cp.state["response/_nbuf"] == 501
     _run(sc, out, resume=True)
     assert differences(ref, out, ignore={"scenario"}) == []
+
+    sc, last, _ = _scenario(tmp_path, LISTED, "last", every=5.0)
+    done, sent = _signal_at(monkeypatch, 3990, signum, lambda: _run(sc, last))
+    assert done == last and sent == [4000]
+    assert differences(ref, last, ignore={"scenario"}) == []

@@ -48,7 +48,7 @@ from cosim.pipeline.setup import (
     warmup_steps,
 )
 from cosim.pipeline.site import site_outputs
-from cosim.pipeline.stop import Interrupted, StopOnSignal
+from cosim.pipeline.stop import Interrupted, StopOnSignal, signal_name
 from cosim.response.recorders import ResponseRecorder
 from cosim.response.sampling import OutputSampler
 from cosim.response.traffic import TrafficRecorder
@@ -352,6 +352,8 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
             if stop.requested and k <= clock.n_steps:  # in the last block: the run finishes instead
                 bar.close()
                 raise _stopped(run, stop, k - 1, bound)
+        if stop.requested:
+            log.warning("%s came in the run's last block: the run is finished instead", signal_name(stop.signum))
     bar.close()
     integ.check_finite(clock.n_steps, clock.n_steps * clock.dt)
     return timers
