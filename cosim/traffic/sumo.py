@@ -411,42 +411,39 @@ class SumoTraffic:
 
         if res is None:
             res = libsumo.vehicle.getAllSubscriptionResults()
-        n = len(res)
-        ids = np.empty(n, np.int64)
-        cls = np.empty(n, np.int16)
-        s = np.empty(n)
-        y = np.empty(n)
-        lane = np.empty(n, np.int16)
-        v = np.empty(n)
-        a = np.empty(n)
-        keep = np.ones(n, bool)
-        length = np.empty(n)
+        # Python lists first, one array per column at the end: a numpy item assignment per value cost
+        # more than reading the value (the same float64 arithmetic either way)
         codes = {name: i for i, name in enumerate(self.classes)}
         K_ROAD, K_POS, K_LANE = libsumo.VAR_ROAD_ID, libsumo.VAR_LANEPOSITION, libsumo.VAR_LANE_INDEX
         K_LAT, K_V, K_A = libsumo.VAR_LANEPOSITION_LAT, libsumo.VAR_SPEED, libsumo.VAR_ACCELERATION
-        for i, (vid, r) in enumerate(res.items()):
-            num = self._ids.get(vid, -1)  # -1: not yet on the path (:meth:`_number_entered`)
-            ids[i] = num
-            cname, length[i] = (self._info[num][0], self._veh_len[num]) if num >= 0 else self._pending[vid]
-            cls[i] = codes[cname]
-            edge = r[K_ROAD]
-            off = self._offsets.get(edge)
+        centre, width = (self.path.lanes - 1) / 2.0, self.path.lane_width
+        ids, cls, s, y, lane, v, a, length = [], [], [], [], [], [], [], []
+        for vid, r in res.items():
+            off = self._offsets.get(r[K_ROAD])
             if off is None:  # inside a junction: cannot happen without internal links
-                keep[i] = False
                 continue
-            s[i] = off + r[K_POS]
-            lane[i] = r[K_LANE]
-            y[i] = (r[K_LANE] - (self.path.lanes - 1) / 2.0) * self.path.lane_width + r[K_LAT]
-            v[i] = r[K_V]
-            a[i] = r[K_A]
+            num = self._ids.get(vid, -1)  # -1: not yet on the path (:meth:`_number_entered`)
+            cname, ln = (self._info[num][0], self._veh_len[num]) if num >= 0 else self._pending[vid]
+            ids.append(num)
+            cls.append(codes[cname])
+            length.append(ln)
+            s.append(off + r[K_POS])
+            lane.append(r[K_LANE])
+            y.append((r[K_LANE] - centre) * width + r[K_LAT])
+            v.append(r[K_V])
+            a.append(r[K_A])
+        ids_a = np.array(ids, np.int64)
+        s_a = np.array(s, float)
         if self.path.periodic:
-            s = self.path.wrap(s)
+            s_a = self.path.wrap(s_a)
+            keep = ids_a >= 0
         else:
-            keep &= (s >= self.path.s_min) & (s - length < self.path.s_max)
-        keep &= ids >= 0
-        order = np.argsort(ids[keep], kind="stable")
-        sel = np.flatnonzero(keep)[order]
-        return TrafficFrame(t, ids[sel], cls[sel], s[sel], y[sel], lane[sel], v[sel], a[sel], self.classes)
+            keep = (s_a >= self.path.s_min) & (s_a - np.array(length, float) < self.path.s_max) & (ids_a >= 0)
+        sel = np.flatnonzero(keep)
+        sel = sel[np.argsort(ids_a[sel], kind="stable")]
+        return TrafficFrame(t, ids_a[sel], np.array(cls, np.int16)[sel], s_a[sel], np.array(y, float)[sel],
+                            np.array(lane, np.int16)[sel], np.array(v, float)[sel], np.array(a, float)[sel],
+                            self.classes)
 
     def frame_at(self, t: float) -> TrafficFrame:
         """The traffic at time ``t`` in ``[time - traffic_step, time]`` [s], interpolated."""
