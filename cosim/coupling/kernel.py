@@ -416,9 +416,14 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
     gx, gy, coef, lateral, rr, rd, enodes = _deck_views(Xd, Xdi)
     m_true = q_io.shape[0]
     m = Xdi[6]  # padded: modes m_true .. m - 1 are inert zeros (shape 0, diagonal 1, load 0)
-    q = np.zeros(m)
-    qd = np.zeros(m)
-    qdd = np.zeros(m)
+    # The step's work arrays come from a few pooled allocations (FM modal vectors, IV/IK per-vehicle and
+    # per-contact integers, FC per-contact values, PP/PT shape rows and their transposes, FK per on-deck
+    # contact, VV vehicle DOFs) as views: one allocation each instead of about 45 per step (measured: 4 %
+    # of the solve; the same arithmetic, the same bits).
+    FM = np.zeros((10, m))
+    q = FM[0]
+    qd = FM[1]
+    qdd = FM[2]
     for p in range(m_true):
         q[p] = q_io[p]
         qd[p] = qd_io[p]
@@ -436,25 +441,27 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
     x0, y_mid, dlen, y_lo, y_hi = Xd[P_X0], Xd[P_YMID], Xd[P_LEN], Xd[P_YLO], Xd[P_YHI]
     has_road = Xd[P_ROAD] != 0.0
     origin, rdx = Xd[P_ORIGIN], Xd[P_DX]
-    st = np.empty(nv, np.int64)  # contact states during the step (committed at its end)
+    IV = np.zeros((3, nv), np.int64)
+    st = IV[0]  # contact states during the step (committed at its end)
     any_lift = False
     for i in range(nv):
         st[i] = vstate[i]
         if E_mask[st[i]] != 0:
             any_lift = True
 
-    qpred = np.empty(m)
-    Rb = np.empty(m)
+    qpred = FM[3]
+    Rb = FM[4]
     for p in range(m):
         qpred[p] = (2.0 / h) * q[p] + qd[p]
         Rb[p] = (4.0 / h**2) * q[p] + (4.0 / h) * qd[p] + qdd[p] + c_b[p] * qpred[p]
 
     # --- 1-2: geometry and roughness of every contact; contact loads f_c = k r + c r' -----
-    sc = np.zeros((nv, nc))
-    yc = np.zeros((nv, nc))
-    rc = np.zeros((nv, nc))
-    rrate = np.zeros((nv, nc))
-    fc = np.zeros((nv, nc))
+    FC = np.zeros((6, nv, nc))
+    sc = FC[0]
+    yc = FC[1]
+    rc = FC[2]
+    rrate = FC[3]
+    fc = FC[4]
     onidx = np.full((nv, nc), -1, np.int64)
     n_on = 0
     for i in range(nv):
@@ -477,8 +484,9 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
             if s >= 0.0 and s <= dlen and yy >= y_lo and yy <= y_hi:
                 onidx[i, j] = n_on
                 n_on += 1
-    pv = np.empty(n_on, np.int64)  # on-deck contacts in slot-major order
-    pc = np.empty(n_on, np.int64)
+    IK = np.empty((4, n_on), np.int64)
+    pv = IK[0]  # on-deck contacts in slot-major order
+    pc = IK[1]
     for i in range(nv):
         for j in range(nc):
             k = onidx[i, j]
@@ -490,12 +498,14 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
     # Rows (k, m) for the accumulations over contacts, and their transposes (m, k): the products
     # with modal vectors run over k for each mode in turn, so they vectorise over the contacts with
     # each sum still taken over the modes in order (the rounding of a plain dot product).
-    PHI = np.empty((n_on, m))
-    PHIV = np.empty((n_on, m))
-    s_on = np.empty(n_on)
-    y_on = np.empty(n_on)
+    PP = np.empty((2, n_on, m))
+    PHI = PP[0]
+    PHIV = PP[1]
+    FK = np.zeros((9, n_on))
+    s_on = FK[0]
+    y_on = FK[1]
     v_on = np.empty(n_on, np.bool_)
-    sp_on = np.empty(n_on)
+    sp_on = FK[2]
     for k in range(n_on):
         i, j = pv[k], pc[k]
         s_on[k] = sc[i, j]
@@ -503,14 +513,15 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
         v_on[k] = T_i[vtype[i], I_VERT, j] != 0
         sp_on[k] = speed[i]
     _shape_rows(s_on, y_on, v_on, sp_on, gx, gy, coef, enodes, lateral, x0, y_mid, PHI, PHIV)
-    a_k = np.empty(n_on)
-    c_k = np.empty(n_on)
+    a_k = FK[3]
+    c_k = FK[4]
     for k in range(n_on):
         a_k[k] = T_f[vtype[pv[k]], F_A, pc[k]]
         c_k[k] = T_f[vtype[pv[k]], F_C, pc[k]]
-    PHIT = np.empty((m, n_on))
-    PHIVT = np.empty((m, n_on))
-    LAMT = np.empty((m, n_on))
+    PT = np.empty((3, m, n_on))
+    PHIT = PT[0]
+    PHIVT = PT[1]
+    LAMT = PT[2]
     for p in range(m):
         for k in range(n_on):
             f = PHI[k, p]
@@ -526,10 +537,10 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
     phiq = matvec_t(PHIT, qpred)
     for k in range(n_on):
         fc[pv[k], pc[k]] -= c_k[k] * phiq[k]
-    blk0 = np.empty(n_on, np.int64)  # the contiguous block of on-deck contacts of each vehicle
-    blk1 = np.empty(n_on, np.int64)
-    vk0 = np.zeros(nv, np.int64)
-    vk1 = np.zeros(nv, np.int64)
+    blk0 = IK[2]  # the contiguous block of on-deck contacts of each vehicle
+    blk1 = IK[3]
+    vk0 = IV[1]
+    vk1 = IV[2]
     k0 = 0
     while k0 < n_on:
         i = pv[k0]
@@ -546,7 +557,8 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
     # --- 4: free vehicle solution z = HA [u, v, a] + P f_c (column by column) -----------
     # (written out here: a call per vehicle with array arguments costs more in reference counting than
     # the arithmetic; _free_solution, the same, serves the rare recomputation after a contact change)
-    z = np.zeros((nv, n))
+    VV = np.zeros((4, nv, n))
+    z = VV[0]
     for i in range(nv):
         t = vtype[i]
         e = st[i]
@@ -565,22 +577,24 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
                     z[i, r_] += T_PT[e, j, r_] * f
 
     # --- 4-5 within the active-set loop: condensation, modal solve, recovery, tyre forces -----
-    unew = np.empty((nv, n))
-    vnew = np.empty((nv, n))
-    anew = np.empty((nv, n))
-    F_all = np.zeros((nv, nc))
+    unew = VV[1]
+    vnew = VV[2]
+    anew = VV[3]
+    F_all = FC[5]
     redo = np.ones(nv, np.bool_)
-    q_n = np.empty(m)
-    qd_n = np.empty(m)
-    qdd_n = np.empty(m)
-    lam_q = np.zeros(n_on)
-    w_on = np.zeros(n_on)
-    wd_on = np.zeros(n_on)
+    q_n = FM[5]
+    qd_n = FM[6]
+    qdd_n = FM[7]
+    lam_q = FK[5]
+    w_on = FK[6]
+    wd_on = FK[7]
     solve = True
     iters = 0
     # --- condensation: Rb += sum Phi^T g (the load side); g of every on-deck contact kept -------
-    Rb2 = Rb.copy()
-    gk = np.zeros(n_on)
+    Rb2 = FM[8]
+    for p in range(m):
+        Rb2[p] = Rb[p]
+    gk = FK[8]
     for k in range(n_on):
         i = pv[k]
         j = pc[k]
@@ -598,7 +612,7 @@ def coupled_step(s_front, y, speed, vtype, vstate, q_io, qd_io, qdd_io, u, v, ac
         for p in range(m):
             Rb2[p] += g * PHI[k, p]
     changed_v = np.zeros(nv, np.bool_)
-    q_prev = np.empty(m)
+    q_prev = FM[9]
     first = True
     while True:
         if solve:
