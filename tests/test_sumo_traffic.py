@@ -247,3 +247,46 @@ def test_run_and_traffic_write_the_same_traffic(tmp_path) -> None:
                     assert np.array_equal(x[col], y[col], equal_nan=x[col].dtype.kind == "f"), (name, col)
             else:
                 assert np.array_equal(x, y), name
+
+
+def test_look_ahead_hands_out_the_frames_and_bookkeeping_of_single_steps() -> None:
+    """SUMO run 50 steps ahead (the default, :data:`cosim.traffic.sumo.LOOKAHEAD`) against one step at a time:
+    every frame, the vehicles seen, the incident counts, the detections and the checkpoint state (taken in
+    the middle of a batch run ahead, then after its end) are those of single steps, to the bit; on the ring
+    and on an open road with detectors (vehicles entering and leaving)."""
+    from cosim.traffic import sumo as S
+
+    def same(a, b) -> bool:
+        if isinstance(a, dict):
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind == "f" and b.dtype.kind == "f":
+            return a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+        return a.shape == b.shape and bool(np.all(a == b))
+
+    for sc, detectors in ((ring(duration=60.0, warmup=0.0, seed=4), False),
+                          (make_scenario(run={"duration": "60.0", "warmup": "0.0", "seed": "4"},
+                                         traffic={"boundary": '"open"', "flow": "1500.0"}), True)):
+        runs = []
+        for ahead in (1, S.LOOKAHEAD):
+            with SumoTraffic(sc, detectors=detectors) as src:
+                src.lookahead = ahead
+                src.warm_up(400)  # 40 s: the open road's first vehicles have reached the bridge
+                frames, states = [], []
+                for k in range(130):
+                    src.step()
+                    frames.append(src.current)
+                    if k in (72, 129):  # inside the second batch of 50 run ahead; and after the third began
+                        st = src.get_state()
+                        st["veh_len"] = st["veh_len"][:len(src.vehicle_info())]  # (its capacity may differ)
+                        states.append(st)
+                        if k == 72:
+                            assert ahead == 1 or src._ks > src._k  # SUMO is ahead of the step handed out
+                runs.append((frames, states, src.vehicle_info(), src.incidents(), src.detections()))
+        (f1, s1, i1, n1, d1), (f2, s2, i2, n2, d2) = runs
+        assert all(a.time == b.time and same(a.ids, b.ids) and same(a.s, b.s) and same(a.y, b.y)
+                   and same(a.speed, b.speed) and same(a.lane, b.lane) and same(a.cls, b.cls) for a, b in zip(f1, f2))
+        assert all(same(a, b) for a, b in zip(s1, s2)) and len(s1) == 2
+        assert i1 == i2 and n1 == n2 and all(same(a, b) for a, b in zip(d1, d2))
+        if detectors:
+            assert len(d1[0]) > 3, "vehicles crossed the detectors"

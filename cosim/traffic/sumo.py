@@ -31,14 +31,25 @@ Checkpoints (``run.checkpoint_every``): :meth:`SumoTraffic.get_state` saves the 
 last frames, not SUMO's own state; :meth:`SumoTraffic.set_state` replays SUMO from its start to the
 checkpoint's step and checks the replay against the saved frame (:mod:`cosim.pipeline.checkpoint`).
 
+Look-ahead: :meth:`SumoTraffic.step` runs SUMO :data:`LOOKAHEAD` traffic steps at a time and hands
+the frames out one by one.  The traffic is one-way coupled (the bridge does not change how people
+drive) and SUMO is deterministic, so the frames are the same to the bit; but SUMO's step costs five
+times more when it runs between the loop's numerical work, which evicts SUMO's data from the caches
+(88 us alone, 455 us inside the coupled loop on the prototype ring), than when its steps follow each
+other.  The bookkeeping a caller sees (the step, the frames, the vehicles numbered, detections,
+incident counts, :meth:`~SumoTraffic.get_state`) is that of the step handed out, not SUMO's.
+
 libsumo holds one simulation per process.  Starting a second
 :class:`SumoTraffic` while one is running raises :class:`~cosim.errors.TrafficError`.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
+from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +82,27 @@ from sumo_net.network import NetworkSpec, binary, build_network
 log = logging.getLogger(__name__)
 
 _ACTIVE: "SumoTraffic | None" = None
+
+
+LOOKAHEAD: int = 50
+"""Traffic steps SUMO runs ahead of the loop (module docstring: the same frames, warmer caches).  Measured on
+the prototype ring, 60 s of the main job: SUMO's step with the reading of its frame 483 us per traffic step
+one at a time, 262 / 210 / 182 us with 10 / 30 / 100 steps ahead."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Step:
+    """What the caller sees of one SUMO step run ahead: its frame and the bookkeeping just after it."""
+
+    k: int
+    frame: TrafficFrame
+    teleports: int
+    collisions: int
+    n_ids: int  # vehicles numbered (the first n_ids of the numbering, which only grows)
+    n_det: int  # detections
+    pending: dict  # departed, not yet on the path
+    on_loop: dict  # vehicles on each detector loop
+    sumo_time: float
 
 
 def vtypes_for(classes: list[str], sumo: SumoConfig) -> list[VType]:
@@ -178,13 +210,18 @@ class SumoTraffic:
         self._pending: dict[str, tuple[str, float]] = {}  # departed, not yet on the path: (class, length [m])
         self._on_loop: dict[str, set[str]] = {}
         self._info: dict[int, tuple[str, str]] = {}
-        self._k = 0
+        self._k = 0  # the step handed out; SUMO's own is _ks (ahead by the steps queued in _ahead)
+        self._ks = 0
+        self._ahead: deque[_Step] = deque()
+        self.lookahead = LOOKAHEAD
         self._prev: TrafficFrame | None = None
         self._cur: TrafficFrame | None = None
+        self._view: _Step | None = None
         self._running = False
         self._interp: StepInterpolant | None = None
-        self.teleports = 0
+        self.teleports = 0  # at the step handed out; SUMO's running counts are _tele and _coll
         self.collisions = 0
+        self._tele = self._coll = 0
         self.n_placed = 0
 
     # -- what subclasses (site traffic) change -------------------------------
@@ -265,12 +302,13 @@ class SumoTraffic:
         self._det.clear()
         self._pending.clear()
         self._on_loop = {det: set() for det, _ in detector_lanes(self.spec)} if self.detectors else {}
-        self._k = 0
-        self.teleports = 0
-        self.collisions = 0
+        self._k = self._ks = 0
+        self._ahead.clear()
+        self._tele = self._coll = 0
         # SUMO's first step inserts the vehicles departing at 0: that state is traffic time 0.
-        self._advance()
+        self._cur = self._advance()
         self._prev = self._cur
+        self._show(self._snapshot(self._cur), shift=False)
         if self.path.periodic:
             n = len(libsumo.vehicle.getIDList())
             if n != self.n_placed:
@@ -311,25 +349,50 @@ class SumoTraffic:
         return self._k * self.traffic_step
 
     def step(self) -> None:
-        """Advance SUMO by one traffic step and read the new frame."""
+        """Advance by one traffic step: the next frame (SUMO runs :attr:`lookahead` steps ahead at a time)."""
         if not self._running:
             raise TrafficError("SumoTraffic.step() before reset()")
-        self._k += 1
-        self._advance()
+        if not self._ahead:
+            for _ in range(max(1, int(self.lookahead))):
+                self._ks += 1
+                self._ahead.append(self._snapshot(self._advance()))
+        self._show(self._ahead.popleft())
 
     def warm_up(self, n: int) -> None:
         """Advance ``n`` traffic steps, reading the vehicle states only at the last two (warm-up: same
         traffic as ``n`` calls of :meth:`step`, without building frames nobody looks at)."""
+        if self._ahead:
+            raise TrafficError("SumoTraffic.warm_up() with steps run ahead (warm up before stepping)")
         for i in range(n):
-            self._k += 1
-            self._advance(read=i >= n - 2)
+            self._ks += 1
+            frame = self._advance(read=i >= n - 2)
+            if frame is not None:
+                self._prev, self._cur = self._cur, frame
+        self._show(self._snapshot(self._cur), shift=False)
 
-    def _advance(self, read: bool = True) -> None:
+    def _snapshot(self, frame: TrafficFrame | None) -> _Step:
+        """SUMO's bookkeeping now, with the frame of its current step."""
+        import libsumo
+
+        return _Step(self._ks, frame, self._tele, self._coll, len(self._ids), len(self._det),
+                     dict(self._pending) if self._pending else {},
+                     {k: set(v) for k, v in self._on_loop.items()}, float(libsumo.simulation.getTime()))
+
+    def _show(self, st: _Step, shift: bool = True) -> None:
+        """Hand out step ``st``: its frame becomes the current one (the previous one before it, ``shift``)."""
+        self._k = st.k
+        if shift:
+            self._prev, self._cur = self._cur, st.frame
+        self.teleports, self.collisions = st.teleports, st.collisions
+        self._view = st
+
+    def _advance(self, read: bool = True) -> TrafficFrame | None:
+        """One SUMO step (step ``_ks``): subscriptions, numbering, detections; its frame when ``read``."""
         import libsumo
 
         libsumo.simulationStep()
-        self.teleports += libsumo.simulation.getStartingTeleportNumber()
-        self.collisions += libsumo.simulation.getCollidingVehiclesNumber()
+        self._tele += libsumo.simulation.getStartingTeleportNumber()
+        self._coll += libsumo.simulation.getCollidingVehiclesNumber()
         variables = [libsumo.VAR_ROAD_ID, libsumo.VAR_LANEPOSITION, libsumo.VAR_LANE_INDEX,
                      libsumo.VAR_LANEPOSITION_LAT, libsumo.VAR_SPEED, libsumo.VAR_ACCELERATION]
         for vid in libsumo.simulation.getDepartedIDList():
@@ -345,9 +408,7 @@ class SumoTraffic:
             self._number_entered(res)
         if self._on_loop:
             self._detect()
-        if read:
-            self._prev = self._cur
-            self._cur = self._read_frame(self.time, res)
+        return self._read_frame(self._ks * self.traffic_step, res) if read else None
 
     def _number(self, vid: str) -> int:
         """The id of SUMO vehicle ``vid``, numbered when it first appears on the path (or crosses a loop)."""
@@ -396,9 +457,10 @@ class SumoTraffic:
         loop, inside its step), lane (0 = rightmost), vehicle id (of the frames) and speed [m/s] at the end
         of the step of the crossing; in order of crossing.
         """
-        if not self._det:
+        det = self._det[:self._view.n_det]  # up to the step handed out
+        if not det:
             return np.zeros(0), np.zeros(0, np.int16), np.zeros(0, np.int64), np.zeros(0)
-        t, lane, num, v = zip(*self._det)
+        t, lane, num, v = zip(*det)
         # SUMO's clock is one step ahead of the traffic clock (its first step is traffic time 0)
         return np.array(t) - self.traffic_step, np.array(lane, np.int16), np.array(num, np.int64), np.array(v)
 
@@ -478,8 +540,9 @@ class SumoTraffic:
         return self._cur
 
     def vehicle_info(self) -> dict[int, tuple[str, str]]:
-        """``{id: (class name, SUMO id)}`` of every vehicle seen so far."""
-        return dict(self._info)
+        """``{id: (class name, SUMO id)}`` of every vehicle seen up to the step handed out."""
+        n = self._view.n_ids if self._view is not None else len(self._info)
+        return {k: v for k, v in self._info.items() if k < n}
 
     def incidents(self) -> Incidents:
         """Teleports and collisions SUMO reported since :meth:`reset` (warm-up included)."""
@@ -496,14 +559,15 @@ class SumoTraffic:
         SUMO's own state is not saved: :meth:`set_state` replays SUMO from its start to this step instead
         (module docstring of :mod:`cosim.pipeline.checkpoint`: SUMO's state file does not restore every
         driver variable to the bit)."""
-        import libsumo
-
-        out = {"k": self._k, "ids": json.dumps(self._ids), "veh_len": self._veh_len.copy(),
-               "det": json.dumps(self._det), "pending": json.dumps(self._pending),
-               "on_loop": json.dumps({k: sorted(v) for k, v in self._on_loop.items()}),
-               "info": json.dumps([[k, *v] for k, v in self._info.items()]), "teleports": int(self.teleports),
-               "collisions": int(self.collisions), "n_placed": int(self.n_placed),
-               "sumo_time": float(libsumo.simulation.getTime())}
+        st = self._view  # the step handed out (SUMO may be ahead of it: module docstring, look-ahead)
+        veh_len = self._veh_len.copy()
+        veh_len[st.n_ids:] = 0.0
+        out = {"k": self._k, "ids": json.dumps(dict(itertools.islice(self._ids.items(), st.n_ids))),
+               "veh_len": veh_len, "det": json.dumps(self._det[:st.n_det]), "pending": json.dumps(st.pending),
+               "on_loop": json.dumps({k: sorted(v) for k, v in st.on_loop.items()}),
+               "info": json.dumps([[k, *v] for k, v in self._info.items() if k < st.n_ids]),
+               "teleports": int(self.teleports), "collisions": int(self.collisions), "n_placed": int(self.n_placed),
+               "sumo_time": st.sumo_time}
         out.update(_state.nest("prev", frame_state(self._prev)))
         out.update(_state.nest("cur", frame_state(self._cur)))
         return out
@@ -546,10 +610,11 @@ class SumoTraffic:
         self._pending = {k: tuple(v) for k, v in json.loads(state["pending"]).items()}
         self._on_loop = {k: set(v) for k, v in json.loads(state["on_loop"]).items()}
         self._info = {int(r[0]): (r[1], r[2]) for r in json.loads(state["info"])}
-        self.teleports, self.collisions = int(state["teleports"]), int(state["collisions"])
+        self._tele, self._coll = int(state["teleports"]), int(state["collisions"])
         self.n_placed = int(state["n_placed"])
         self._prev = frame_of_state(_state.part("prev", state))
         self._cur = saved
+        self._show(self._snapshot(saved), shift=False)
         self._interp = None
 
 
