@@ -349,7 +349,7 @@ def run_lockstep(run: CoupledRun, progress: bool = False) -> np.ndarray:
             k_next = _block(run, k, bound, timers)
             bar.update(k_next - k)
             k = k_next
-            if stop.requested and k <= clock.n_steps:  # in the last block: the run finishes instead
+            if stop.requested and k <= clock.n_steps:  # (a request in the last block lets the run finish)
                 bar.close()
                 raise _stopped(run, stop, k - 1, bound)
         if stop.requested:

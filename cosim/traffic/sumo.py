@@ -457,7 +457,7 @@ class SumoTraffic:
         loop, inside its step), lane (0 = rightmost), vehicle id (of the frames) and speed [m/s] at the end
         of the step of the crossing; in order of crossing.
         """
-        det = self._det[:self._view.n_det]  # up to the step handed out
+        det = self._det[:self._view.n_det] if self._view is not None else self._det  # up to the step handed out
         if not det:
             return np.zeros(0), np.zeros(0, np.int16), np.zeros(0, np.int64), np.zeros(0)
         t, lane, num, v = zip(*det)
