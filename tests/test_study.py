@@ -516,8 +516,8 @@ def test_sigterm_stops_a_study_cleanly(tmp_path) -> None:
     assert not (out / "study.lock").exists()
     partial = list((out / "runs").glob("*.partial.h5"))
     assert len(partial) == 1  # the run in progress: its worker was stopped with the cluster
-    with Results(partial[0]) as r:
-        assert r.status == "killed" and len(r.get("time")) > 0
+    with Results(partial[0]) as r:  # readable, not complete (killed with its worker, or failed if it saw the stop)
+        assert r.status in ("killed", "failed") and len(r.get("time")) > 0
 
 
 def _alive(pid: int) -> bool:
