@@ -79,6 +79,21 @@ def _terms(x, y, gx, gy, out):
 
 
 @njit(cache=True, nogil=True)
+def contact_cells(s, y, gx, gy, x0, y_mid, ce, ca, cb):
+    """The element and local coordinates of every contact, as :func:`_local` gives them, into ``ce`` (P,) int64
+    and ``ca``, ``cb`` (P,) float64 (``s`` from the bridge start, ``y`` from the deck centreline [m]).
+
+    The kernels of the skipping envelope share them: each run of steps then looks up its contacts once,
+    not once per kernel (each lookup is two bisections and two divisions, about 30 ns).
+    """
+    for k in range(s.shape[0]):
+        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
+        ce[k] = e
+        ca[k] = a_
+        cb[k] = b_
+
+
+@njit(cache=True, nogil=True)
 def selected_block(s, y, force, offsets, gx, gy, x0, y_mid, Hsel, out):
     """Exact residual of the selected outputs at every step of a block, into ``out`` (nb, ns).
 
@@ -289,8 +304,7 @@ def field_block(s, y, force, offsets, gx, gy, x0, y_mid, ptr, Ht, rptr, rstart, 
 
 
 @njit(cache=True, nogil=True)
-def residual_run(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Hm, rptr, rstart, rlen, eslot, els, Fe, acc,
-                 extra):
+def residual_run(ce, force, offsets, b0, b1, ptr, Hm, rptr, rstart, rlen, eslot, els, Fe, acc, extra):
     """A bound of the field residual of every output row over the steps ``b0 .. b1 - 1`` (the skipping envelope).
 
     The residual that :func:`field_block` adds to row ``r`` at a step is a sum over the step's
@@ -303,8 +317,9 @@ def residual_run(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Hm, rptr,
 
     Parameters
     ----------
-    s, y, force, offsets
-        The buffered contacts (:func:`field_block`).
+    ce, force, offsets
+        The buffered contacts: their elements (:func:`contact_cells`), forces and step offsets
+        (:func:`field_block`).
     b0, b1
         The run of steps.
     ptr, rptr, rstart, rlen
@@ -323,18 +338,15 @@ def residual_run(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Hm, rptr,
     -------
     (n_touched, p_max): elements touched, and the largest number of contacts at one step.
     """
-    P = np.empty(12)
     for r in range(extra.shape[0]):
         extra[r] = 0.0
     ne = 0
     pmax = 0
-    ek = np.empty(max(1, offsets[b1] - offsets[b0]), np.int64)
     for b in range(b0, b1):
         k0, k1 = offsets[b], offsets[b + 1]
         pmax = max(pmax, k1 - k0)
         for k in range(k0, k1):
-            e = _terms(s[k] + x0, y[k] + y_mid, gx, gy, P)
-            ek[k - offsets[b0]] = e
+            e = ce[k]
             if eslot[e] < 0:
                 eslot[e] = ne
                 els[ne] = e
@@ -343,10 +355,10 @@ def residual_run(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Hm, rptr,
                 ne += 1
             acc[eslot[e]] += abs(force[k])
         for k in range(k0, k1):
-            sl = eslot[ek[k - offsets[b0]]]
+            sl = eslot[ce[k]]
             Fe[sl] = max(Fe[sl], acc[sl])
         for k in range(k0, k1):
-            acc[eslot[ek[k - offsets[b0]]]] = 0.0
+            acc[eslot[ce[k]]] = 0.0
     for i in range(ne):
         e = els[i]
         F = Fe[i]
@@ -394,36 +406,43 @@ def select_positions(els, ne, ptr, rptr, rstart, rlen, col):
 
 
 @njit(cache=True, nogil=True)
-def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, eslot, els, soff, pos, cols, Y):
+def _lines_at(Ht, o, n, pos, b, Hd):
+    """:func:`_lines` of the entries ``pos`` (m,) of an element's block (``n`` entries from ``o`` of the
+    term-major influence ``Ht``): ``Hd[d m:(d + 1) m]``, the same sums of the same float32 values, read in place."""
+    m = pos.shape[0]
+    b1 = _f32(b, 1.0)
+    b2 = _f32(b * b, 1.0)
+    b3 = _f32(b * b * b, 1.0)
+    H = Ht[12 * o:12 * (o + n)]
+    H0, H1, H2, H3 = H[0:n], H[n:2 * n], H[2 * n:3 * n], H[3 * n:4 * n]
+    H4, H5, H6, H7 = H[4 * n:5 * n], H[5 * n:6 * n], H[6 * n:7 * n], H[7 * n:8 * n]
+    H8, H9, H10, H11 = H[8 * n:9 * n], H[9 * n:10 * n], H[10 * n:11 * n], H[11 * n:12 * n]
+    D0, D1, D2, D3 = Hd[0:m], Hd[m:2 * m], Hd[2 * m:3 * m], Hd[3 * m:4 * m]
+    for q in range(m):
+        p = pos[q]
+        D0[q] = H0[p] + b1 * H2[p] + b2 * H5[p] + b3 * H9[p]
+        D1[q] = H1[p] + b1 * H4[p] + b2 * H8[p] + b3 * H11[p]
+        D2[q] = H3[p] + b1 * H7[p]
+        D3[q] = H6[p] + b1 * H10[p]
+
+
+@njit(cache=True, nogil=True)
+def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, soff, pos, cols, Y):
     """:func:`field_block` for the steps ``b0 .. b1 - 1``, into the fields ``Y`` (b1 - b0, nc) float32 of some rows.
 
     Only the influence entries listed by :func:`select_positions` (``eslot`` gives each contacted
-    element's list) are evaluated, each as :func:`field_block` does (:func:`_lines` of the group of the contact's
+    element's list) are evaluated, each as :func:`field_block` does (the lines of the group of the contact's
     element and lateral coordinate, then :func:`_apply`; both elementwise, so the same values whatever entries
     are listed) and added in the order of the contacts: every value has the bits of :func:`field_block`.
-    ``els``: the touched elements (slot ``i`` of ``soff`` is element ``els[i]``).
+    ``ce, ca, cb``: the contacts' elements and local coordinates (:func:`contact_cells`); ``els``: the touched
+    elements (slot ``i`` of ``soff`` is element ``els[i]``).
 
-    The listed entries of every element are first gathered into a compact term-major copy (12 runs of
-    the element's listed entries, a few kilobytes that stay in cache over the run), so each contact's
-    evaluation is a vectorised sweep over exactly the entries wanted; the result is added to ``Y`` by
-    runs of consecutive columns (contiguous, vectorised) rather than entry by entry.
+    Each group's lines are formed from the listed entries of its element, read in place (:func:`_lines_at`;
+    a few kilobytes that stay in cache over the run), so each contact's evaluation is a vectorised sweep
+    over exactly the entries wanted; the result is added to ``Y`` by runs of consecutive columns
+    (contiguous, vectorised) rather than entry by entry.
     """
     ne = soff.shape[0] - 1
-    Hc = np.empty(12 * soff[ne], np.float32)
-    for sl in range(ne):
-        q0, q1 = soff[sl], soff[sl + 1]
-        nq = q1 - q0
-        if nq == 0:
-            continue
-        e = els[sl]
-        o = ptr[e]
-        n = ptr[e + 1] - o
-        base = 12 * q0
-        for j in range(12):
-            Hj = Ht[12 * o + j * n:12 * o + (j + 1) * n]
-            dst = Hc[base + j * nq:base + (j + 1) * nq]
-            for q in range(nq):
-                dst[q] = Hj[pos[q0 + q]]
     # runs of consecutive columns of every slot's entries: slot sl has runs rptr_[sl]:rptr_[sl + 1], run g
     # the entries run_q[g] .. run_q[g] + run_n[g] - 1 (compact index within the slot) at columns run_c[g] ..
     total = soff[ne]
@@ -447,8 +466,27 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
             q = q2
     rptr_[ne] = g
     # the contacts of the run grouped by (slot, lateral coordinate), and the lines of every group
-    kA = offsets[b0]
-    av, gid, gkey, goff, Hd, nmax = _group_lines(s, y, kA, offsets[b1], gx, gy, x0, y_mid, eslot, soff, Hc)
+    kA, kB = offsets[b0], offsets[b1]
+    nk = kB - kA
+    key = np.empty(max(nk, 1), np.int64)
+    for k in range(kA, kB):
+        key[k - kA] = eslot[ce[k]]
+    gid = np.empty(max(nk, 1), np.int64)
+    ng, gkey, gb = _groups(key[:nk], cb[kA:kB], max(ne, 1), gid)
+    goff = np.empty(ng + 1, np.int64)
+    goff[0] = 0
+    nmax = 0
+    for g in range(ng):
+        m = soff[gkey[g] + 1] - soff[gkey[g]]
+        goff[g + 1] = goff[g] + 4 * m
+        nmax = max(nmax, m)
+    Hd = np.empty(max(goff[ng], 1), np.float32)
+    for g in range(ng):
+        sl = gkey[g]
+        q0, q1 = soff[sl], soff[sl + 1]
+        if q1 > q0:
+            e = els[sl]
+            _lines_at(Ht, ptr[e], ptr[e + 1] - ptr[e], pos[q0:q1], gb[g], Hd[goff[g]:goff[g + 1]])
     tmp = np.empty(max(nmax, 1), np.float32)
     for b in range(b0, b1):
         Yb = Y[b - b0]
@@ -459,7 +497,7 @@ def field_block_sel(s, y, force, offsets, b0, b1, gx, gy, x0, y_mid, ptr, Ht, es
             if nq == 0:
                 continue
             t = tmp[:nq]
-            _apply(Hd[goff[g]:goff[g + 1]], nq, force[k], av[k - kA], t)
+            _apply(Hd[goff[g]:goff[g + 1]], nq, force[k], ca[k], t)
             for gg in range(rptr_[sl], rptr_[sl + 1]):
                 n_ = run_n[gg]
                 Yr = Yb[run_c[gg]:run_c[gg] + n_]
@@ -562,6 +600,8 @@ class ContactBuffer:
         self._y: list[np.ndarray] = []
         self._f: list[np.ndarray] = []
         self._counts: list[np.ndarray] = []
+        self._cells: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def get_state(self) -> dict:
         """Plain-data state: the buffered contacts, as the arrays of :meth:`arrays`."""
@@ -585,6 +625,8 @@ class ContactBuffer:
         self._y.append(np.array(y[i0:i1], np.float64))
         self._f.append(np.array(force[i0:i1], np.float64))
         self._counts.append(np.diff(offsets[b0:b1 + 1]))
+        self._cells = None
+        self._arrays = None
 
     def append_step(self, s: np.ndarray, y: np.ndarray, force: np.ndarray) -> None:
         """Buffer the contacts of one step."""
@@ -592,13 +634,28 @@ class ContactBuffer:
         self.append(s, y, force, np.array([0, n], np.int64))
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(s, y, force, offsets)`` of all buffered steps."""
+        """``(s, y, force, offsets)`` of all buffered steps (the same arrays until the buffer changes: read only)."""
         if not self._counts:
             z = np.zeros(0)
             return z, z, z, np.zeros(1, np.int64)
-        counts = np.concatenate(self._counts)
-        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        return np.concatenate(self._s), np.concatenate(self._y), np.concatenate(self._f), offsets
+        if self._arrays is None:
+            counts = np.concatenate(self._counts)
+            offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+            self._arrays = (np.concatenate(self._s), np.concatenate(self._y), np.concatenate(self._f), offsets)
+        return self._arrays
+
+    def cells(self, gx: np.ndarray, gy: np.ndarray, x0: float, y_mid: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(e, a, b)``: the element and local coordinates of every buffered contact (:func:`contact_cells`), in
+        the order of :meth:`arrays`; computed once until the buffer changes.  ``gx``, ``gy``: the deck's grid
+        lines [m], ``x0 = gx[0]``, ``y_mid`` its centreline [m]."""
+        if self._cells is None:
+            s, y, _, _ = self.arrays()
+            ce = np.empty(len(s), np.int64)
+            ca = np.empty(len(s))
+            cb = np.empty(len(s))
+            contact_cells(np.ascontiguousarray(s), np.ascontiguousarray(y), gx, gy, x0, y_mid, ce, ca, cb)
+            self._cells = (ce, ca, cb)
+        return self._cells
 
 
 # ----------------------------------------------------------------------------------------------

@@ -194,6 +194,7 @@ class DeckEnvelope:
             from cosim.response.tile_field import tile_add, tile_bound
 
             s, y, f, offsets = self._contacts.arrays()
+            ce, ca, cb = self._contacts.cells(corr.gx, corr.gy, corr.x0, corr.y_mid)
             ptr, Ht, rptr, rstart, rlen = corr._pack
             tm = corr.timers
             t_corr = 0.0  # wall time in the residual kernels
@@ -201,8 +202,8 @@ class DeckEnvelope:
             ne = pmax = 0
             if corr is not None:
                 t0 = time.perf_counter()
-                ne, pmax = residual_run(s, y, f, offsets, i0, i1, corr.gx, corr.gy, corr.x0, corr.y_mid, ptr, self._Hm,
-                                        rptr, rstart, rlen, self._eslot, self._els, self._Fe, self._acc, self._extra)
+                ne, pmax = residual_run(ce, f, offsets, i0, i1, ptr, self._Hm, rptr, rstart, rlen, self._eslot,
+                                        self._els, self._Fe, self._acc, self._extra)
                 t1 = time.perf_counter()
                 t_corr += t1 - t0
                 tm["bound"] = tm.get("bound", 0.0) + t1 - t0
@@ -233,8 +234,7 @@ class DeckEnvelope:
                 self._col[idx] = np.arange(len(idx))
                 soff, pos, cols = select_positions(self._els, ne, ptr, rptr, rstart, rlen, self._col)
                 t1 = time.perf_counter()
-                field_block_sel(s, y, f, offsets, i0, i1, corr.gx, corr.gy, corr.x0, corr.y_mid, ptr, Ht, self._eslot,
-                                self._els, soff, pos, cols, Y)
+                field_block_sel(ce, ca, cb, f, offsets, i0, i1, ptr, Ht, self._eslot, self._els, soff, pos, cols, Y)
                 self._col[idx] = -1
                 t2 = time.perf_counter()
                 t_corr += t2 - t0
