@@ -212,6 +212,35 @@ def test_grid_lookup_equals_searchsorted(small) -> None:
                                   distribution_numpy.locate(uneven, uneven, z, z[::-1])[0])
 
 
+def test_correction_lookup_equals_searchsorted(small) -> None:
+    """The static correction's element lookup (``correction._local``, and ``contact_cells`` over many contacts) =
+    the cell of ``np.searchsorted(g, x, "right") - 1`` clipped to the grid and the local coordinates of that
+    cell, to the bit: on and between grid lines, off the grid, on an uneven grid, and for NaN and infinities."""
+    from cosim.response import correction as cm
+
+    def want(x, y, gx, gy):
+        i = min(max(int(np.searchsorted(gx, x, side="right")) - 1, 0), gx.size - 2)
+        j = min(max(int(np.searchsorted(gy, y, side="right")) - 1, 0), gy.size - 2)
+        a = min(max(2.0 * (x - gx[i]) / (gx[i + 1] - gx[i]) - 1.0, -1.0), 1.0)
+        b = min(max(2.0 * (y - gy[j]) / (gy[j + 1] - gy[j]) - 1.0, -1.0), 1.0)
+        return j * (gx.size - 1) + i, a, b
+
+    rng = np.random.default_rng(43)
+    uneven = np.array([0.0, 0.1, 5.0, 5.2, 9.0, 30.0])
+    for gx, gy in ((np.asarray(small.mesh.grid_x, float), np.asarray(small.mesh.grid_y, float)), (uneven, np.array([0.0, 2.0, 2.5, 7.0, 7.1, 12.0]))):
+        x = np.concatenate([rng.uniform(gx[0] - 3.0, gx[-1] + 3.0, 300), gx, gx + 1e-12, gx - 1e-12,
+                            [np.nan, np.inf, -np.inf, 0.5]])
+        y = np.concatenate([rng.uniform(gy[0] - 3.0, gy[-1] + 3.0, 300), np.resize(gy, 3 * gx.size),
+                            [0.5, np.nan, 1.0, -np.inf]])
+        ce, ca, cb = np.empty(x.size, np.int64), np.empty(x.size), np.empty(x.size)
+        cm.contact_cells(x, y, gx, gy, 0.0, 0.0, ce, ca, cb)
+        for k in range(x.size):
+            w = want(x[k], y[k], gx, gy)
+            got = cm._local(x[k], y[k], gx, gy)
+            assert got[0] == ce[k] == w[0]
+            np.testing.assert_array_equal([got[1], got[2], ca[k], cb[k]], [w[1], w[2], w[1], w[2]])
+
+
 # -- whole steps against the numpy oracle ----------------------------------------------------
 
 

@@ -33,28 +33,37 @@ import time
 import numpy as np
 
 from cosim.numerics import njit
+from cosim.numerics.grid import cell, cell_scale
 
 # ----------------------------------------------------------------------------------------------
 # compiled kernels
 # ----------------------------------------------------------------------------------------------
 
 
-@njit(cache=True, nogil=True)
-def _cell(x, g):
-    """Cell index of ``x`` on grid lines ``g``: ``clip(searchsorted(g, x, "right") - 1, 0, len(g) - 2)``."""
-    n = g.shape[0] - 1
-    i = np.searchsorted(g, x, side="right") - 1
-    return min(max(i, 0), n - 1)
+@njit(cache=True, nogil=True, inline="always")
+def _cell(x, g, scale):
+    """Cell index of ``x`` on grid lines ``g``: ``clip(searchsorted(g, x, "right") - 1, 0, len(g) - 2)``, by the
+    guess and walk of :func:`cosim.numerics.grid.cell` (``scale`` its :func:`~cosim.numerics.grid.cell_scale`;
+    NaN: the last cell, as ``searchsorted`` gives)."""
+    if not (x == x):
+        return g.shape[0] - 2
+    return cell(g, x, scale)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _local_s(x, y, gx, gy, fx, fy):
+    """:func:`_local` with the grids' :func:`~cosim.numerics.grid.cell_scale` ``fx``, ``fy`` given."""
+    i = _cell(x, gx, fx)
+    j = _cell(y, gy, fy)
+    a = min(max(2.0 * (x - gx[i]) / (gx[i + 1] - gx[i]) - 1.0, -1.0), 1.0)
+    b = min(max(2.0 * (y - gy[j]) / (gy[j + 1] - gy[j]) - 1.0, -1.0), 1.0)
+    return j * (gx.shape[0] - 1) + i, a, b
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _local(x, y, gx, gy):
     """Element index and normalised coordinates ``(e, a, b)``, ``a, b`` in [-1, 1], of deck point ``(x, y)``."""
-    i = _cell(x, gx)
-    j = _cell(y, gy)
-    a = min(max(2.0 * (x - gx[i]) / (gx[i + 1] - gx[i]) - 1.0, -1.0), 1.0)
-    b = min(max(2.0 * (y - gy[j]) / (gy[j + 1] - gy[j]) - 1.0, -1.0), 1.0)
-    return j * (gx.shape[0] - 1) + i, a, b
+    return _local_s(x, y, gx, gy, cell_scale(gx), cell_scale(gy))
 
 
 @njit(cache=True, nogil=True)
@@ -86,8 +95,9 @@ def contact_cells(s, y, gx, gy, x0, y_mid, ce, ca, cb):
     The kernels of the skipping envelope share them: each run of steps then looks up its contacts once,
     not once per kernel (each lookup is two bisections and two divisions, about 30 ns).
     """
+    fx, fy = cell_scale(gx), cell_scale(gy)
     for k in range(s.shape[0]):
-        e, a_, b_ = _local(s[k] + x0, y[k] + y_mid, gx, gy)
+        e, a_, b_ = _local_s(s[k] + x0, y[k] + y_mid, gx, gy, fx, fy)
         ce[k] = e
         ca[k] = a_
         cb[k] = b_
