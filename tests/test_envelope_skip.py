@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -390,21 +392,22 @@ def test_near_field_groups_wandering_and_shared_contacts() -> None:
     # the skipping envelope's path: some rows, runs of steps, the same bits
     ptr_, Ht, rptr, rstart, rlen = pack
     Hm = cm.influence_abs(pack)
-    wanted = np.sort(rng.choice(R, 40, replace=False))
+    scattered = np.sort(rng.choice(R, 40, replace=False))  # R = 70 rows
     col = np.full(R, -1, np.int64)
-    col[wanted] = np.arange(wanted.size)
     eslot, els = np.full(E, -1, np.int64), np.zeros(E, np.int64)
     Fe, acc, extra = np.zeros(E), np.zeros(E), np.zeros(R)
     ce, ca, cb = np.empty(len(s), np.int64), np.empty(len(s)), np.empty(len(s))
     cm.contact_cells(s, y, gx, gy, 0.0, 0.0, ce, ca, cb)
     for k in range(len(s)):  # the cells are _local's
         assert (ce[k], ca[k], cb[k]) == cm._local(s[k], y[k], gx, gy)
-    for b0, b1 in ((0, 7), (7, 8), (8, 24)):
+    for wanted, (b0, b1) in itertools.product((scattered, np.union1d(scattered[::4], np.arange(R // 4, 3 * R // 4))),
+                                               ((0, 7), (7, 8), (8, 24))):  # single columns, and long runs
         ne, _ = cm.residual_run(ce, f, offsets, b0, b1, ptr_, Hm, rptr, rstart, rlen, eslot, els, Fe, acc, extra)
-        soff, pos, cols = cm.select_positions(els, ne, ptr_, rptr, rstart, rlen, col)
+        sel = cm.select_positions(els, ne, ptr_, rptr, rstart, rlen, wanted, col)
+        assert np.all(col == -1)
         Ysel = np.zeros((b1 - b0, wanted.size), np.float32)
         if ne:
-            cm.field_block_sel(ce, ca, cb, f, offsets, b0, b1, ptr_, Ht, eslot, els, soff, pos, cols, Ysel)
+            cm.field_block_sel(ce, ca, cb, f, offsets, b0, b1, ptr_, Ht, eslot, els, *sel, Ysel)
         eslot[els[:ne]] = -1
         assert np.array_equal(Ysel.view(np.int32), Y[b0:b1][:, wanted].view(np.int32))
         assert np.all(np.abs(Ysel) <= extra[wanted] * (1 + 1e-5) + 1e-30)

@@ -241,6 +241,39 @@ def test_correction_lookup_equals_searchsorted(small) -> None:
             np.testing.assert_array_equal([got[1], got[2], ca[k], cb[k]], [w[1], w[2], w[1], w[2]])
 
 
+def test_history_extremes_equal_argmin_argmax() -> None:
+    """``column_extremes`` (the selected histories' extremes over every step) = the numpy expression it replaces:
+    ``argmin``/``argmax`` along the steps (first step attaining the extreme, ties included), then a strict
+    comparison with the running value; a column with a NaN is left alone.  Several blocks in a row."""
+    from cosim.response.envelope_kernel import column_extremes
+
+    rng = np.random.default_rng(47)
+    n = 12
+    lo, hi, tlo, thi = np.full(n, np.inf), np.full(n, -np.inf), np.zeros(n), np.zeros(n)
+    want = [lo.copy(), hi.copy(), tlo.copy(), thi.copy()]
+    for block in range(6):
+        k = [1, 50, 7, 50, 3, 50][block]
+        a = np.round(rng.normal(0.0, 1.0 + block, (k, n)), 1)  # rounded: ties between steps
+        a[:, 3] = 0.25  # a constant column: the first step keeps the time
+        if block == 2:  # a NaN beside a new extreme: the column is left alone
+            a[0, 5], a[1, 5], a[2, 5] = -100.0, np.nan, 100.0
+        t = 0.002 * (block * 100 + np.arange(k))
+        column_extremes(a, t, lo, hi, tlo, thi)
+        wlo, whi, wtlo, wthi = want
+        i = a.argmin(axis=0)
+        v = np.take_along_axis(a, i[None], axis=0)[0]
+        u = v < wlo
+        wlo[u], wtlo[u] = v[u], t[i][u]
+        i = a.argmax(axis=0)
+        v = np.take_along_axis(a, i[None], axis=0)[0]
+        u = v > whi
+        whi[u], wthi[u] = v[u], t[i][u]
+        for got, w in zip((lo, hi, tlo, thi), want):
+            np.testing.assert_array_equal(got, w)
+    assert tlo[3] == 0.0 and thi[3] == 0.0
+    assert -100.0 < lo[5] and hi[5] < 100.0
+
+
 # -- whole steps against the numpy oracle ----------------------------------------------------
 
 

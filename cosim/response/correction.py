@@ -382,37 +382,60 @@ def residual_run(ce, force, offsets, b0, b1, ptr, Hm, rptr, rstart, rlen, eslot,
 
 
 @njit(cache=True, nogil=True)
-def select_positions(els, ne, ptr, rptr, rstart, rlen, col):
-    """The influence entries of the touched elements ``els[:ne]`` whose rows have a column (``col[r] >= 0``).
+def select_positions(els, ne, ptr, rptr, rstart, rlen, idx, col):
+    """The influence entries of the touched elements ``els[:ne]`` whose rows are among ``idx`` (the rows of the
+    fields' columns: row ``idx[c]`` is column ``c``; a row given twice has the last of its columns), and the runs
+    of consecutive columns they form.
+
+    ``col`` (R,) int64 is work, -1 everywhere on entry and on return.
 
     Returns
     -------
-    soff, pos, cols
-        Element ``els[i]`` has the entries ``soff[i]:soff[i + 1]``: position in its influence block
-        and the column of its row.
+    soff, pos, rptr_, run_q, run_c, run_n
+        Element ``els[i]`` has the entries ``soff[i]:soff[i + 1]``, at the positions ``pos`` in its influence
+        block; they form the runs ``rptr_[i]:rptr_[i + 1]``, run ``g`` the element's listed entries
+        ``run_q[g] .. run_q[g] + run_n[g] - 1`` (counted within the element) at the columns ``run_c[g] ..``.
     """
+    for c in range(idx.shape[0]):
+        col[idx[c]] = c
     total = 0
     for i in range(ne):
         total += ptr[els[i] + 1] - ptr[els[i]]
     soff = np.empty(ne + 1, np.int64)
     pos = np.empty(total, np.int64)
-    cols = np.empty(total, np.int64)
+    rptr_ = np.empty(ne + 1, np.int64)
+    run_q = np.empty(max(total, 1), np.int64)
+    run_c = np.empty(max(total, 1), np.int64)
+    run_n = np.empty(max(total, 1), np.int64)
     n = 0
+    g = 0
     for i in range(ne):
         e = els[i]
         soff[i] = n
+        rptr_[i] = g
         p = 0
+        last = -2  # column of the element's previous listed entry
         for q in range(rptr[e], rptr[e + 1]):
             r0 = rstart[q]
             for r in range(r0, r0 + rlen[q]):
                 c = col[r]
                 if c >= 0:
                     pos[n] = p
-                    cols[n] = c
+                    if c == last + 1 and g > rptr_[i]:
+                        run_n[g - 1] += 1
+                    else:
+                        run_q[g] = n - soff[i]
+                        run_c[g] = c
+                        run_n[g] = 1
+                        g += 1
+                    last = c
                     n += 1
                 p += 1
     soff[ne] = n
-    return soff, pos, cols
+    rptr_[ne] = g
+    for c in range(idx.shape[0]):
+        col[idx[c]] = -1
+    return soff, pos, rptr_, run_q, run_c, run_n
 
 
 @njit(cache=True, nogil=True)
@@ -437,7 +460,8 @@ def _lines_at(Ht, o, n, pos, b, Hd):
 
 
 @njit(cache=True, nogil=True)
-def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, soff, pos, cols, Y):
+def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, soff, pos, rptr_, run_q, run_c, run_n,
+                    Y):
     """:func:`field_block` for the steps ``b0 .. b1 - 1``, into the fields ``Y`` (b1 - b0, nc) float32 of some rows.
 
     Only the influence entries listed by :func:`select_positions` (``eslot`` gives each contacted
@@ -445,7 +469,8 @@ def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, sof
     element and lateral coordinate, then :func:`_apply`; both elementwise, so the same values whatever entries
     are listed) and added in the order of the contacts: every value has the bits of :func:`field_block`.
     ``ce, ca, cb``: the contacts' elements and local coordinates (:func:`contact_cells`); ``els``: the touched
-    elements (slot ``i`` of ``soff`` is element ``els[i]``).
+    elements (slot ``i`` of ``soff`` is element ``els[i]``); ``soff, pos, rptr_, run_q, run_c, run_n``: their
+    listed entries and the runs of consecutive columns these form (:func:`select_positions`).
 
     Each group's lines are formed from the listed entries of its element, read in place (:func:`_lines_at`;
     a few kilobytes that stay in cache over the run), so each contact's evaluation is a vectorised sweep
@@ -453,28 +478,6 @@ def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, sof
     (contiguous, vectorised) rather than entry by entry.
     """
     ne = soff.shape[0] - 1
-    # runs of consecutive columns of every slot's entries: slot sl has runs rptr_[sl]:rptr_[sl + 1], run g
-    # the entries run_q[g] .. run_q[g] + run_n[g] - 1 (compact index within the slot) at columns run_c[g] ..
-    total = soff[ne]
-    rptr_ = np.empty(ne + 1, np.int64)
-    run_q = np.empty(max(total, 1), np.int64)
-    run_c = np.empty(max(total, 1), np.int64)
-    run_n = np.empty(max(total, 1), np.int64)
-    g = 0
-    for sl in range(ne):
-        rptr_[sl] = g
-        q0, q1 = soff[sl], soff[sl + 1]
-        q = q0
-        while q < q1:
-            q2 = q + 1
-            while q2 < q1 and cols[q2] == cols[q2 - 1] + 1:
-                q2 += 1
-            run_q[g] = q - q0
-            run_c[g] = cols[q]
-            run_n[g] = q2 - q
-            g += 1
-            q = q2
-    rptr_[ne] = g
     # the contacts of the run grouped by (slot, lateral coordinate), and the lines of every group
     kA, kB = offsets[b0], offsets[b1]
     nk = kB - kA

@@ -231,11 +231,9 @@ class DeckEnvelope:
             Y = self._product(i0, i1, idx)  # (n, nc) float32 BLAS-3: the bits of the product on all rows
             if corr is not None and ne:
                 t0 = time.perf_counter()
-                self._col[idx] = np.arange(len(idx))
-                soff, pos, cols = select_positions(self._els, ne, ptr, rptr, rstart, rlen, self._col)
+                sel = select_positions(self._els, ne, ptr, rptr, rstart, rlen, idx, self._col)
                 t1 = time.perf_counter()
-                field_block_sel(ce, ca, cb, f, offsets, i0, i1, ptr, Ht, self._eslot, self._els, soff, pos, cols, Y)
-                self._col[idx] = -1
+                field_block_sel(ce, ca, cb, f, offsets, i0, i1, ptr, Ht, self._eslot, self._els, *sel, Y)
                 t2 = time.perf_counter()
                 t_corr += t2 - t0
                 tm["select"] = tm.get("select", 0.0) + t1 - t0

@@ -214,3 +214,41 @@ def residual_needed(Y, idx, vmin, vmax, extra, pmax, keep):
         keep[c] = k
         count += k
     return count
+
+
+@njit(cache=True, nogil=True)
+def column_extremes(A, T, lo, hi, tlo, thi):
+    """Take the extremes of every column of ``A`` (k, n) float64 at times ``T`` (k,) into the running ``lo``,
+    ``hi`` (n,) and their times ``tlo``, ``thi``, in place: as ``argmin`` / ``argmax`` along the steps (the
+    first step that attains the extreme) and then a strict comparison with the running value, the extremes of
+    the selected histories (:meth:`cosim.response.recorders.ResponseRecorder.step_extremes`).
+
+    A column holding a NaN is left as it is (``argmin`` would give the NaN, and no comparison with it holds).
+    """
+    k, n = A.shape
+    if k == 0:
+        return
+    for c in range(n):
+        vmin = A[0, c]
+        vmax = vmin
+        imin = 0
+        imax = 0
+        nan = not (vmin == vmin)
+        for j in range(1, k):
+            v = A[j, c]
+            if v < vmin:
+                vmin = v
+                imin = j
+            if v > vmax:
+                vmax = v
+                imax = j
+            if not (v == v):
+                nan = True
+        if nan:
+            continue
+        if vmin < lo[c]:
+            lo[c] = vmin
+            tlo[c] = T[imin]
+        if vmax > hi[c]:
+            hi[c] = vmax
+            thi[c] = T[imax]

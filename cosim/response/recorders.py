@@ -14,6 +14,7 @@ import numpy as np
 from cosim.core import state as _state
 from cosim.coupling.integrator import CoupledIntegrator
 from cosim.io import layout as L
+from cosim.response.envelope_kernel import column_extremes
 
 
 class ResponseRecorder:
@@ -156,18 +157,19 @@ class ResponseRecorder:
         if corr is not None:
             d = d + corr[:, :3 * nn].reshape(k, nn, 3)
             st = st + corr[:, 3 * nn:].reshape(st.shape)
-        for a, lo, hi, tlo, thi in ((d, self.node_lo, self.node_hi, self.node_lo_t, self.node_hi_t),
-                                    (st, self.elem_lo, self.elem_hi, self.elem_lo_t, self.elem_hi_t)):
+        t = np.ascontiguousarray(t, np.float64)
+        for a, names in ((d, ("node_lo", "node_hi", "node_lo_t", "node_hi_t")),
+                         (st, ("elem_lo", "elem_hi", "elem_lo_t", "elem_hi_t"))):
             if a.shape[1] == 0:
                 continue
-            i = a.argmin(axis=0)
-            v = np.take_along_axis(a, i[None], axis=0)[0]
-            u = v < lo
-            lo[u], tlo[u] = v[u], t[i][u]
-            i = a.argmax(axis=0)
-            v = np.take_along_axis(a, i[None], axis=0)[0]
-            u = v > hi
-            hi[u], thi[u] = v[u], t[i][u]
+            out = []
+            for name in names:  # flat views of the running arrays (made contiguous once if a restore was not)
+                arr = getattr(self, name)
+                if not arr.flags.c_contiguous or arr.dtype != np.float64:
+                    arr = np.ascontiguousarray(arr, np.float64)
+                    setattr(self, name, arr)
+                out.append(arr.reshape(-1))
+            column_extremes(np.ascontiguousarray(a, np.float64).reshape(k, -1), t, *out)
 
     @property
     def extreme(self) -> np.ndarray:
