@@ -213,7 +213,8 @@ class BlockResult:
     offsets
         (nb + 1,) int.
 
-    The arrays are views of buffers reused by the next block.
+    The arrays are views of buffers reused by the next block; the object itself is new for every block
+    (:meth:`cosim.response.correction.StaticCorrection.block_cells` caches what it derives per object).
     """
 
     q: np.ndarray
