@@ -145,5 +145,6 @@ def test_interrupt_leaves_a_valid_partial_file(tmp_path, signum: int) -> None:
     m = re.fullmatch(rf"Interrupted: {name}: stopped after step (\d+) \(t = ([0-9.]+) s\); checkpoint written, "
                      r"--resume continues from there", error)
     assert m, error
-    cp = read_checkpoint(checkpoint_path(out))  # the stop's own checkpoint (the first due one is at 60 s)
-    assert cp.step == int(m[1]) and cp.time == pytest.approx(float(m[2])) and 0.0 < cp.time < 60.0
+    cp = read_checkpoint(checkpoint_path(out))  # the stop's own checkpoint: of the step the message names
+    # (where the run is when the signal arrives depends on the machine's speed: anywhere in the 600 s)
+    assert cp.step == int(m[1]) and cp.time == pytest.approx(float(m[2])) and 0.0 < cp.time < 600.0

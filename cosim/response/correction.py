@@ -249,6 +249,20 @@ def _groups(key, bv, n_keys, gid):
 
 
 @njit(cache=True, nogil=True)
+def _group_offsets(gkey, ng, kptr):
+    """Where each of ``ng`` groups' lines go: ``goff`` (ng + 1,), four entries per entry of the group's key
+    (key ``c`` owns ``kptr[c]:kptr[c + 1]``), and the largest entry count of a group."""
+    goff = np.empty(ng + 1, np.int64)
+    goff[0] = 0
+    nmax = 0
+    for g in range(ng):
+        m = kptr[gkey[g] + 1] - kptr[gkey[g]]
+        goff[g + 1] = goff[g] + 4 * m
+        nmax = max(nmax, m)
+    return goff, nmax
+
+
+@njit(cache=True, nogil=True)
 def _group_lines(s, y, k0, k1, gx, gy, x0, y_mid, keymap, kptr, H):
     """The contacts ``k0 .. k1 - 1`` grouped by (key, lateral coordinate), and every group's lines.
 
@@ -268,13 +282,7 @@ def _group_lines(s, y, k0, k1, gx, gy, x0, y_mid, keymap, kptr, H):
         bv[k - k0] = b_
     gid = np.empty(max(nk, 1), np.int64)
     ng, gkey, gb = _groups(key[:nk], bv[:nk], max(kptr.shape[0] - 1, 1), gid)
-    goff = np.empty(ng + 1, np.int64)
-    goff[0] = 0
-    nmax = 0
-    for g in range(ng):
-        m = kptr[gkey[g] + 1] - kptr[gkey[g]]
-        goff[g + 1] = goff[g] + 4 * m
-        nmax = max(nmax, m)
+    goff, nmax = _group_offsets(gkey, ng, kptr)
     Hd = np.empty(max(goff[ng], 1), np.float32)
     for g in range(ng):
         o, o1 = kptr[gkey[g]], kptr[gkey[g] + 1]
@@ -503,13 +511,7 @@ def field_block_sel(ce, ca, cb, force, offsets, b0, b1, ptr, Ht, eslot, els, sof
         key[k - kA] = eslot[ce[k]]
     gid = np.empty(max(nk, 1), np.int64)
     ng, gkey, gb = _groups(key[:nk], cb[kA:kB], max(ne, 1), gid)
-    goff = np.empty(ng + 1, np.int64)
-    goff[0] = 0
-    nmax = 0
-    for g in range(ng):
-        m = soff[gkey[g] + 1] - soff[gkey[g]]
-        goff[g + 1] = goff[g] + 4 * m
-        nmax = max(nmax, m)
+    goff, nmax = _group_offsets(gkey, ng, soff)
     Hd = np.empty(max(goff[ng], 1), np.float32)
     for g in range(ng):
         sl = gkey[g]
