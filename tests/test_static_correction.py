@@ -19,8 +19,6 @@ import logging
 import math
 
 import h5py
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
@@ -98,15 +96,6 @@ def test_full_residual_plus_modes_is_the_static_solution(plate_model, m: int) ->
     offsets = np.array([0, len(x)], np.int64)
     sel = modal + corr.selected_of(s, yl, P, offsets)[0]
     assert rel_err(sel[3 * N:], ref[3 * N:]) < 1e-8 and rel_err(sel[0:3 * N:3], ref[0:3 * N:3]) < 1e-8
-    # a block's contacts are located once and shared (block_cells): blocks in a row, each a new object
-    # over the same reused buffers, as the integrator hands them out, each get their own cells
-    buf_s, buf_y, buf_f = np.empty(len(x)), np.empty(len(x)), np.empty(len(x))
-    for shift in (0.0, 1.7, -0.9):
-        buf_s[:], buf_y[:], buf_f[:] = s + shift, yl, P * (1.0 + shift)
-        res = SimpleNamespace(deck_s=buf_s, deck_y=buf_y, deck_force=buf_f, offsets=offsets)
-        want = corr.selected_of(s + shift, yl, P * (1.0 + shift), offsets)
-        np.testing.assert_array_equal(corr.selected_of_block(res), want)
-        np.testing.assert_array_equal(corr.selected_of_block(res, np.array([0])), want)
     Y = modal.astype(np.float32)[None].copy()
     corr.add_field(Y, s, yl, P, offsets)
     assert rel_err(Y[0, 3 * N:].astype(float), ref[3 * N:]) < 2e-6  # float32 envelope arithmetic
@@ -443,6 +432,8 @@ def test_element_1087_peak_converges_with_the_correction(tmp_path) -> None:
 def test_selected_residual_of_some_steps_equals_that_of_every_step() -> None:
     """The residual of the selected outputs at some steps of a block (the recorder asks only for the steps its
     output samples use) has the bits of those rows computed for every step; the other rows are zero."""
+    from types import SimpleNamespace
+
     from cosim.response.correction import StaticCorrection
 
     rng = np.random.default_rng(2)

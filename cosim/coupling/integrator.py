@@ -213,8 +213,7 @@ class BlockResult:
     offsets
         (nb + 1,) int.
 
-    The arrays are views of buffers reused by the next block; the object itself is new for every block
-    (:meth:`cosim.response.correction.StaticCorrection.block_cells` caches what it derives per object).
+    The arrays are views of buffers reused by the next block.
     """
 
     q: np.ndarray

@@ -70,13 +70,6 @@ def _local(x, y, gx, gy):
 def _terms(x, y, gx, gy, out):
     """ACM polynomial terms (12,) at deck point ``(x, y)`` into ``out``; returns the element index."""
     e, a, b = _local(x, y, gx, gy)
-    _terms_ab(a, b, out)
-    return e
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _terms_ab(a, b, out):
-    """ACM polynomial terms (12,) at the local coordinates ``(a, b)`` of an element into ``out``."""
     a2 = a * a
     b2 = b * b
     out[0] = 1.0
@@ -91,6 +84,7 @@ def _terms_ab(a, b, out):
     out[9] = b2 * b
     out[10] = a2 * a * b
     out[11] = a * b2 * b
+    return e
 
 
 @njit(cache=True, nogil=True)
@@ -127,16 +121,6 @@ def selected_block(s, y, force, offsets, gx, gy, x0, y_mid, Hsel, out):
     out
         (nb, ns) float64, overwritten.
     """
-    n = s.shape[0]
-    ce, ca, cb = np.empty(n, np.int64), np.empty(n), np.empty(n)
-    contact_cells(s, y, gx, gy, x0, y_mid, ce, ca, cb)
-    selected_block_cells(ce, ca, cb, force, offsets, Hsel, out)
-
-
-@njit(cache=True, nogil=True)
-def selected_block_cells(ce, ca, cb, force, offsets, Hsel, out):
-    """:func:`selected_block` of contacts already located: elements ``ce`` and local coordinates ``ca, cb``
-    (:func:`contact_cells`)."""
     nb = offsets.shape[0] - 1
     ns = Hsel.shape[2]
     P = np.empty(12)
@@ -145,8 +129,7 @@ def selected_block_cells(ce, ca, cb, force, offsets, Hsel, out):
         for i in range(ns):
             ob[i] = 0.0
         for k in range(offsets[b], offsets[b + 1]):
-            e = ce[k]
-            _terms_ab(ca[k], cb[k], P)
+            e = _terms(s[k] + x0, y[k] + y_mid, gx, gy, P)
             f = force[k]
             He = Hsel[e]
             # ob += c_j H_j for j = 0 .. 11 in turn, as two passes of six terms summed left to right
@@ -633,7 +616,6 @@ class ContactBuffer:
         self._f: list[np.ndarray] = []
         self._counts: list[np.ndarray] = []
         self._cells: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._cell_parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = []
         self._arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def get_state(self) -> dict:
@@ -649,9 +631,8 @@ class ContactBuffer:
             self.append(np.asarray(state["s"]), np.asarray(state["y"]), np.asarray(state["f"]), offsets)
 
     def append(self, s: np.ndarray, y: np.ndarray, force: np.ndarray, offsets: np.ndarray, b0: int = 0,
-               b1: int | None = None, cells: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
-        """Buffer the contacts of steps ``b0 .. b1 - 1`` of a block (``offsets`` (nb + 1,) as in BlockResult);
-        ``cells``: their ``(e, a, b)`` for the whole block (:meth:`StaticCorrection.block_cells`), if known."""
+               b1: int | None = None) -> None:
+        """Buffer the contacts of steps ``b0 .. b1 - 1`` of a block (``offsets`` (nb + 1,) as in BlockResult)."""
         offsets = np.asarray(offsets, np.int64)
         b1 = len(offsets) - 1 if b1 is None else b1
         i0, i1 = int(offsets[b0]), int(offsets[b1])
@@ -659,10 +640,6 @@ class ContactBuffer:
         self._y.append(np.array(y[i0:i1], np.float64))
         self._f.append(np.array(force[i0:i1], np.float64))
         self._counts.append(np.diff(offsets[b0:b1 + 1]))
-        if cells is not None and self._cell_parts is not None:
-            self._cell_parts.append(tuple(c[i0:i1] for c in cells))
-        else:
-            self._cell_parts = None  # one part without: all are computed at once when asked for
         self._cells = None
         self._arrays = None
 
@@ -686,8 +663,6 @@ class ContactBuffer:
         """``(e, a, b)``: the element and local coordinates of every buffered contact (:func:`contact_cells`), in
         the order of :meth:`arrays`; computed once until the buffer changes.  ``gx``, ``gy``: the deck's grid
         lines [m], ``x0 = gx[0]``, ``y_mid`` its centreline [m]."""
-        if self._cells is None and self._cell_parts:
-            self._cells = tuple(np.concatenate([p[i] for p in self._cell_parts]) for i in range(3))
         if self._cells is None:
             s, y, _, _ = self.arrays()
             ce = np.empty(len(s), np.int64)
@@ -741,44 +716,21 @@ class StaticCorrection:
             self._tile_pack = tiles.kernel_pack(mesh)
         self.seconds = 0.0  # wall time spent in the residual kernels (for the per-step timers)
         self.timers = {"selected": 0.0, "field": 0.0}
-        self._cells_of = None  # the BlockResult whose contacts' cells are cached (block_cells)
-        self._cells: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def radius(self) -> float:
         """Cut-off radius of the field correction [m] (NaN without one)."""
         return float(self.influence.radius) if self.influence is not None else float("nan")
 
-    def block_cells(self, res) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(e, a, b)`` of the on-deck contacts of the :class:`BlockResult` ``res`` (:func:`contact_cells`),
-        computed once for the block: the envelope and the selected histories both use them.  (The cache holds
-        ``res`` itself, so a later block, a new object, cannot be mistaken for it.)"""
-        if self._cells_of is not res:
-            n = len(res.deck_s)
-            ce, ca, cb = np.empty(n, np.int64), np.empty(n), np.empty(n)
-            t0 = time.perf_counter()
-            contact_cells(np.ascontiguousarray(res.deck_s, np.float64), np.ascontiguousarray(res.deck_y, np.float64),
-                          self.gx, self.gy, self.x0, self.y_mid, ce, ca, cb)
-            self.seconds += time.perf_counter() - t0
-            self._cells = (ce, ca, cb)
-            self._cells_of = res
-        return self._cells
-
     def selected_of(self, s: np.ndarray, y: np.ndarray, force: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(nb, ns) exact residual of the selected outputs at the steps of a block of contacts."""
-        n = len(s)
-        ce, ca, cb = np.empty(n, np.int64), np.empty(n), np.empty(n)
-        contact_cells(np.ascontiguousarray(s, np.float64), np.ascontiguousarray(y, np.float64), self.gx, self.gy,
-                      self.x0, self.y_mid, ce, ca, cb)
-        return self._selected_of_cells(ce, ca, cb, force, offsets)
-
-    def _selected_of_cells(self, ce, ca, cb, force, offsets) -> np.ndarray:
         nb = len(offsets) - 1
         out = np.zeros((nb, self.n_sel))
         if self.selected is not None and nb:
             t0 = time.perf_counter()
-            selected_block_cells(ce, ca, cb, np.ascontiguousarray(force, np.float64),
-                                 np.ascontiguousarray(offsets, np.int64), self.selected, out)
+            selected_block(np.ascontiguousarray(s, np.float64), np.ascontiguousarray(y, np.float64),
+                           np.ascontiguousarray(force, np.float64), np.ascontiguousarray(offsets, np.int64),
+                           self.gx, self.gy, self.x0, self.y_mid, self.selected, out)
             dt = time.perf_counter() - t0
             self.seconds += dt
             self.timers["selected"] += dt
@@ -791,9 +743,8 @@ class StaticCorrection:
         residual of a step depends on that step's contacts only, so the rows computed are those of all
         steps, to the bit).  None: every step.
         """
-        ce, ca, cb = self.block_cells(res)
         if steps is None:
-            return self._selected_of_cells(ce, ca, cb, res.deck_force, res.offsets)
+            return self.selected_of(res.deck_s, res.deck_y, res.deck_force, res.offsets)
         offsets = np.asarray(res.offsets, np.int64)
         nb = len(offsets) - 1
         steps = np.asarray(steps, np.int64)
@@ -805,7 +756,7 @@ class StaticCorrection:
         sub = np.zeros(len(steps) + 1, np.int64)
         np.cumsum(counts, out=sub[1:])
         idx = np.repeat(lo - sub[:-1], counts) + np.arange(sub[-1])  # the contacts of the wanted steps, in order
-        out[steps] = self._selected_of_cells(ce[idx], ca[idx], cb[idx], res.deck_force[idx], sub)
+        out[steps] = self.selected_of(res.deck_s[idx], res.deck_y[idx], res.deck_force[idx], sub)
         return out
 
     def add_field(self, Y: np.ndarray, s: np.ndarray, y: np.ndarray, force: np.ndarray, offsets: np.ndarray) -> None:

@@ -150,8 +150,7 @@ class DeckEnvelope:
         while i < len(t):
             n = min(len(t) - i, self.block - self.k)
             if self.correction is not None:
-                self._contacts.append(res.deck_s, res.deck_y, res.deck_force, res.offsets, i, i + n,
-                                      self.correction.block_cells(res))
+                self._contacts.append(res.deck_s, res.deck_y, res.deck_force, res.offsets, i, i + n)
             self.Q[self.k:self.k + n, :self.n_modal] = Q[i:i + n]
             self.T[self.k:self.k + n] = t[i:i + n]
             self.k += n
