@@ -252,3 +252,37 @@ def column_extremes(A, T, lo, hi, tlo, thi):
         if vmax > hi[c]:
             hi[c] = vmax
             thi[c] = T[imax]
+
+
+@njit(cache=True, nogil=True)
+def interpolate_rows(A, rows, alpha, prev, has_prev, out):
+    """Output samples from the steps of a block: ``out[i] = (1 - a) A[r - 1] + a A[r]`` with ``r = rows[i]`` and
+    ``a = alpha[i]`` when ``a < 1`` (``A[r - 1]`` is ``prev``, the step before the block, when ``r = 0``), else
+    ``A[r]``; without a step before (``has_prev`` false) the row itself.  The arithmetic of the numpy
+    expression it replaces, element by element (``(1 - a) * before + a * now``).
+
+    Parameters
+    ----------
+    A
+        (nb, w) float64 values of the block's steps.
+    rows, alpha
+        (n,) int64 step of each sample in the block, (n,) its weight on that step.
+    prev
+        (w,) the values of the step before the block.
+    out
+        (n, w) float64 output.
+    """
+    w = A.shape[1]
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        a = alpha[i]
+        now = A[r]
+        o = out[i]
+        if has_prev and a < 1.0:
+            before = A[r - 1] if r >= 1 else prev
+            b = 1.0 - a
+            for c in range(w):
+                o[c] = b * before[c] + a * now[c]
+        else:
+            for c in range(w):
+                o[c] = now[c]

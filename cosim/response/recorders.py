@@ -14,7 +14,7 @@ import numpy as np
 from cosim.core import state as _state
 from cosim.coupling.integrator import CoupledIntegrator
 from cosim.io import layout as L
-from cosim.response.envelope_kernel import column_extremes
+from cosim.response.envelope_kernel import column_extremes, interpolate_rows
 
 
 class ResponseRecorder:
@@ -219,38 +219,28 @@ class ResponseRecorder:
             need = np.concatenate([r_, r_[al < 1.0] - 1, [nb - 1]]) if nb else np.zeros(0, np.int64)
             need = np.unique(need[need >= 0]).astype(np.int64)
             cres = self.correction.selected_of_block(res, need)
+        if not nb:
+            return
+        F = self.block_forces(integ, res.forces, np.arange(nb))  # (nb, vehicles, wheels), every step at once
         if len(js):
-            r = ks - k0  # row of each sample's step in the block
-            q_now = res.q[r]
-            f_now = self.block_forces(integ, res.forces, r)
-            c_now = cres[r] if cres is not None else None
-            interp = al < 1.0
-            if self._q_prev is not None and interp.any():
-                i = np.flatnonzero(interp)
-                rp = r[i] - 1  # the step before (-1: the remembered one before the block)
-                inside = rp >= 0
-                q_before = np.empty((len(i), q_now.shape[1]))
-                f_before = np.empty((len(i), *f_now.shape[1:]))
-                q_before[~inside] = self._q_prev
-                f_before[~inside] = self._f_prev
-                if inside.any():
-                    q_before[inside] = res.q[rp[inside]]
-                    f_before[inside] = self.block_forces(integ, res.forces, rp[inside])
-                a = al[i]
-                q_now = q_now.copy()
-                f_now = np.array(f_now, copy=True)
-                q_now[i] = (1.0 - a)[:, None] * q_before + a[:, None] * q_now[i]
-                f_now[i] = (1.0 - a)[:, None, None] * f_before + a[:, None, None] * f_now[i]
-                if cres is not None:
-                    c_before = np.empty((len(i), cres.shape[1]))
-                    c_before[~inside] = self._c_prev
-                    if inside.any():
-                        c_before[inside] = cres[rp[inside]]
-                    c_now[i] = (1.0 - a)[:, None] * c_before + a[:, None] * c_now[i]
+            r = np.ascontiguousarray(ks - k0, np.int64)  # row of each sample's step in the block
+            al = np.ascontiguousarray(al, np.float64)
+            prev = self._q_prev is not None  # interpolate against the step before (None: the first step)
+            q_now = self._rows(res.q[:nb], r, al, self._q_prev, prev)
+            f_now = self._rows(F.reshape(nb, -1), r, al, self._f_prev, prev).reshape(len(r), *F.shape[1:])
+            c_now = self._rows(cres, r, al, self._c_prev, prev) if cres is not None else None
             self._push(js / rate, q_now, f_now, c_now)
-        if nb:
-            self.remember(res.q[nb - 1], self.block_forces(integ, res.forces, np.array([nb - 1]))[0],
-                          None if cres is None else cres[nb - 1])
+        self.remember(res.q[nb - 1], F[nb - 1], None if cres is None else cres[nb - 1])
+
+    @staticmethod
+    def _rows(A: np.ndarray, r: np.ndarray, al: np.ndarray, prev: np.ndarray | None, has_prev: bool) -> np.ndarray:
+        """(n, w) samples of the rows ``r`` of ``A`` (nb, w), interpolated with weights ``al`` against the step
+        before (:func:`~cosim.response.envelope_kernel.interpolate_rows`)."""
+        A = np.ascontiguousarray(A, np.float64)
+        out = np.empty((len(r), A.shape[1]))
+        p = np.ascontiguousarray(prev, np.float64).reshape(-1) if has_prev else np.zeros(A.shape[1])
+        interpolate_rows(A, r, al, p, has_prev, out)
+        return out
 
     def _push(self, t: np.ndarray, q: np.ndarray, forces: np.ndarray, corr: np.ndarray | None = None) -> None:
         """Buffer several samples (already interpolated) at times ``t`` [s] (``corr``: their residuals)."""
