@@ -274,6 +274,17 @@ def test_history_extremes_equal_argmin_argmax() -> None:
     assert -100.0 < lo[5] and hi[5] < 100.0
 
 
+def test_gather_rows_equals_take() -> None:
+    """The skipping envelope's row gather = ``np.take(A, idx, axis=0)``: repeated, unsorted and edge rows."""
+    from cosim.response.envelope_kernel import gather_rows
+
+    A = np.random.default_rng(53).normal(size=(97, 30)).astype(np.float32)
+    for idx in (np.array([0, 96, 5, 5, 40]), np.arange(97), np.zeros(0, np.int64)):
+        out = np.empty((len(idx), 30), np.float32)
+        gather_rows(A, idx.astype(np.int64), out)
+        np.testing.assert_array_equal(out, np.take(A, idx, axis=0))
+
+
 # -- whole steps against the numpy oracle ----------------------------------------------------
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from cosim.core import state as _state
 from cosim.io import layout as L
+from cosim.response.envelope_kernel import gather_rows
 
 
 class DeckEnvelope:
@@ -310,7 +311,7 @@ class DeckEnvelope:
         if self._work_y.size < n * nc:
             self._work_y = np.empty(max(n * nc, 2 * self.run * self.A.shape[0]), np.float32)
         Ai = self._work_a[:nc * m].reshape(nc, m)
-        np.take(self.A, idx, axis=0, out=Ai)
+        gather_rows(self.A, np.ascontiguousarray(idx, np.int64), Ai)
         Y = self._work_y[:n * nc].reshape(n, nc)
         np.matmul(self.Q[i0:i1], Ai.T, out=Y)
         return Y

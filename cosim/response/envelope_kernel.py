@@ -286,3 +286,15 @@ def interpolate_rows(A, rows, alpha, prev, has_prev, out):
         else:
             for c in range(w):
                 o[c] = now[c]
+
+
+@njit(cache=True, nogil=True)
+def gather_rows(A, idx, out):
+    """``out[i] = A[idx[i]]`` (rows of a C-ordered 2-D array): ``np.take(A, idx, axis=0, out=out)``, about twice
+    as fast for the few thousand short rows of the skipping envelope's candidates (a copy: the same bits)."""
+    m = A.shape[1]
+    for i in range(idx.shape[0]):
+        src = A[idx[i]]
+        dst = out[i]
+        for c in range(m):
+            dst[c] = src[c]
