@@ -20,9 +20,8 @@ evaluated (:mod:`cosim.response.envelope_kernel`).  Checked here:
 
 from __future__ import annotations
 
-import math
-
 import itertools
+import math
 
 import numpy as np
 import pytest

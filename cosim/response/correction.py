@@ -45,7 +45,7 @@ def _cell(x, g, scale):
     """Cell index of ``x`` on grid lines ``g``: ``clip(searchsorted(g, x, "right") - 1, 0, len(g) - 2)``, by the
     guess and walk of :func:`cosim.numerics.grid.cell` (``scale`` its :func:`~cosim.numerics.grid.cell_scale`;
     NaN: the last cell, as ``searchsorted`` gives)."""
-    if not (x == x):
+    if np.isnan(x):
         return g.shape[0] - 2
     return cell(g, x, scale)
 

@@ -194,7 +194,7 @@ class DeckEnvelope:
             )
             from cosim.response.tile_field import tile_add, tile_bound
 
-            s, y, f, offsets = self._contacts.arrays()
+            s, _, f, offsets = self._contacts.arrays()
             ce, ca, cb = self._contacts.cells(corr.gx, corr.gy, corr.x0, corr.y_mid)
             ptr, Ht, rptr, rstart, rlen = corr._pack
             tm = corr.timers

@@ -233,7 +233,7 @@ def column_extremes(A, T, lo, hi, tlo, thi):
         vmax = vmin
         imin = 0
         imax = 0
-        nan = not (vmin == vmin)
+        nan = np.isnan(vmin)
         for j in range(1, k):
             v = A[j, c]
             if v < vmin:
@@ -242,7 +242,7 @@ def column_extremes(A, T, lo, hi, tlo, thi):
             if v > vmax:
                 vmax = v
                 imax = j
-            if not (v == v):
+            if np.isnan(v):
                 nan = True
         if nan:
             continue
