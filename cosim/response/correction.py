@@ -92,8 +92,8 @@ def contact_cells(s, y, gx, gy, x0, y_mid, ce, ca, cb):
     """The element and local coordinates of every contact, as :func:`_local` gives them, into ``ce`` (P,) int64
     and ``ca``, ``cb`` (P,) float64 (``s`` from the bridge start, ``y`` from the deck centreline [m]).
 
-    The kernels of the skipping envelope share them: each run of steps then looks up its contacts once,
-    not once per kernel (each lookup is two bisections and two divisions, about 30 ns).
+    The kernels of the skipping envelope share them: each flush looks its contacts up once, not once per
+    kernel and run (a lookup is a guess and a short walk on each grid and two divisions).
     """
     fx, fy = cell_scale(gx), cell_scale(gy)
     for k in range(s.shape[0]):
