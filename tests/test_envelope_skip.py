@@ -96,10 +96,12 @@ def test_bound_contains_every_float32_value(case: str) -> None:
     AT = np.ascontiguousarray(A.T)
     # extremes outside the interval (twice its half-width: the kernel sums in float32, about its own centre):
     # nothing to evaluate; the run's own extremes: rows with B > 0 marked
+    idx = np.full(len(A), -1, np.int64)
     assert ek.block_candidates(AT, Q, 0, n, yref - 2.01 * B - 1e-300, yref + 2.01 * B + 1e-300,
-                              mark, np.zeros(len(A)), False, 0) == 0
-    cnt = ek.block_candidates(AT, Q, 0, n, Y.min(axis=1), Y.max(axis=1), mark, np.zeros(len(A)), False, 0)
+                              mark, np.zeros(len(A)), False, 0, idx) == 0
+    cnt = ek.block_candidates(AT, Q, 0, n, Y.min(axis=1), Y.max(axis=1), mark, np.zeros(len(A)), False, 0, idx)
     assert cnt == np.count_nonzero(mark) and np.all(mark[B > 0] == 1)
+    assert np.array_equal(idx[:cnt], np.flatnonzero(mark))  # the kernel's list of the marked rows
     # the bound is not loose beyond the triangle inequality over the modes (and the float32 term)
     assert np.all(B <= np.abs(A.astype(float)) @ (0.5 * np.ptp(Q.astype(float), axis=0) + 2e-5 * np.abs(Q).max(axis=0))
                   + 1e-300)

@@ -94,6 +94,7 @@ class DeckEnvelope:
         self.run = max(2, int(run))
         self._AT = np.ascontiguousarray(self.A.T)  # (m, R) for the bound (block_candidates)
         self._mark = np.zeros(R, np.uint8)
+        self._idx = np.zeros(R, np.int64)  # the marked rows of a run (block_candidates; scratch, not state)
         self._col = np.full(R, -1, np.int64)
         self._extra = np.zeros(R)  # bound of the residual per row over a run (correction.residual_run)
         if self.correction is not None:
@@ -219,12 +220,12 @@ class DeckEnvelope:
                 t_corr += t1 - t0
                 tm["tiles"] = tm.get("tiles", 0.0) + t1 - t0
             nc = ek.block_candidates(self._AT, self.Q, i0, i1, self.vmin, self.vmax, self._mark, self._extra,
-                                     corr is not None, pmax)
+                                     corr is not None, pmax, self._idx)
             if nc == 0:
                 if ne:
                     self._eslot[self._els[:ne]] = -1
                 continue
-            idx = np.flatnonzero(self._mark)
+            idx = self._idx[:nc]  # np.flatnonzero(self._mark), listed by the kernel
             dup = len(idx) == 1
             if dup:  # a BLAS product with one row takes another code path (other bits)
                 idx = np.concatenate([idx, idx])

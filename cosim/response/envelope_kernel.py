@@ -40,8 +40,9 @@ TILE = 256
 
 
 @njit(cache=True, nogil=True)
-def block_candidates(AT, Q, i0, i1, vmin, vmax, mark, extra, use_extra, pmax):
-    """Mark (``mark[r] = 1``, else 0) the rows that may set a new extreme over the steps ``i0 .. i1 - 1`` of ``Q``.
+def block_candidates(AT, Q, i0, i1, vmin, vmax, mark, extra, use_extra, pmax, idx):
+    """Mark (``mark[r] = 1``, else 0) the rows that may set a new extreme over the steps ``i0 .. i1 - 1`` of ``Q``,
+    and list them in ``idx`` (ascending: ``idx[:count]`` is ``np.flatnonzero(mark)``).
 
     The interval ``y_r -+ B_r`` of the module docstring is evaluated in float32 (8 rows a vector
     instruction) with its own rounding bounded: ``q_ref`` rounded to float32 and the float32 sums
@@ -66,6 +67,8 @@ def block_candidates(AT, Q, i0, i1, vmin, vmax, mark, extra, use_extra, pmax):
         step of the run (:func:`cosim.response.correction.residual_run`), as float32 sums of at most
         ``pmax`` terms: the interval widens by ``extra (1 + 1e-5)`` and by the rounding of those
         additions, ``(pmax + 2) u (|y| + B + extra)``.
+    idx
+        (R,) int64 output: the marked rows in ascending order in ``idx[:count]`` (the rest untouched).
 
     Returns
     -------
@@ -98,6 +101,7 @@ def block_candidates(AT, Q, i0, i1, vmin, vmax, mark, extra, use_extra, pmax):
     if not finite:
         for r in range(R):
             mark[r] = 1
+            idx[r] = r
         return R
     grow = 1.0 + 4.0 * gamma
     y = np.empty(TILE, np.float32)
@@ -125,6 +129,7 @@ def block_candidates(AT, Q, i0, i1, vmin, vmax, mark, extra, use_extra, pmax):
                 bi += ex + (pmax + 2) * u * (abs(yi) + bi + ex) * 1.01
             c = (yi + bi > vmax[r]) or (yi - bi < vmin[r])
             mark[r] = c
+            idx[count] = r
             count += c
     return count
 
