@@ -258,13 +258,12 @@ class EMTLAccumulator:
     def _book_many(self, rs: np.ndarray) -> None:
         """:meth:`_book` of several kernel steps at once (the same tallies; a stack growth per negative value)."""
         n = len(rs)
-        neg = rs < 0
-        n_neg = int(np.count_nonzero(neg))
+        n_neg = int((rs < 0).sum()) if n and rs.min() < 0 else 0  # (a stack growth: rare)
         self.n_steps += n
         if self.rainflow is not None:
             rf = self.rainflow
             rf.n_samples += n
-            rf.n_turning_points += int(np.where(neg, -rs - 1, rs).sum())
+            rf.n_turning_points += int(np.where(rs < 0, -rs - 1, rs).sum() if n_neg else rs.sum())
             for _ in range(n_neg):
                 rf.state.grow()
         else:

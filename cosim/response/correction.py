@@ -639,7 +639,7 @@ class ContactBuffer:
         self._s.append(np.array(s[i0:i1], np.float64))
         self._y.append(np.array(y[i0:i1], np.float64))
         self._f.append(np.array(force[i0:i1], np.float64))
-        self._counts.append(np.diff(offsets[b0:b1 + 1]))
+        self._counts.append(offsets[b0 + 1:b1 + 1] - offsets[b0:b1])  # np.diff, without its overhead
         self._cells = None
         self._arrays = None
 
