@@ -26,6 +26,11 @@ import numpy as np
 from cosim.numerics import njit
 from cosim.response.correction import _local
 
+CHUNK = 512
+"""Columns of the coordinates per pass of :func:`tile_coefficients`: 2 KiB of every buffered step's row, 1 MiB for
+the 512 steps of an envelope block, which stay in the second-level cache while every contact adds to them
+(256 to 2048 measured alike; whole rows, 7.6 MiB, do not fit)."""
+
 
 @njit(cache=True, nogil=True)
 def _power_rows(Ci, b, G):
@@ -101,45 +106,91 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
     for i in range(n):
         order[fill[el[i]]] = i
         fill[el[i]] += 1
-    width = W.shape[1]
-    Om = np.empty((4, width), np.float32)
-    G = np.empty((4, 12))
+    # the groups (element, lateral coordinate b) in element order, each with its contacts in step order
     done = np.zeros(n, np.bool_)
+    g_e = np.empty(n, np.int64)
+    g_b = np.empty(n)
+    gptr = np.zeros(n + 1, np.int64)
+    gcon = np.empty(n, np.int64)
+    ng = 0
+    nq = 0
     for e in range(E):
         a0, a1 = count[e], count[e + 1]
-        if a0 == a1:
-            continue
-        Ci = Cinv[group[e]]
-        n0, n1, n2, n3 = 3 * enodes[e, 0], 3 * enodes[e, 1], 3 * enodes[e, 2], 3 * enodes[e, 3]
-        W0, W1, W2, W3, W4, W5 = W[n0], W[n0 + 1], W[n0 + 2], W[n1], W[n1 + 1], W[n1 + 2]
-        W6, W7, W8, W9, W10, W11 = W[n2], W[n2 + 1], W[n2 + 2], W[n3], W[n3 + 1], W[n3 + 2]
-        for q0 in range(a0, a1):  # one group per lateral coordinate b met on this element
+        for q0 in range(a0, a1):
             if done[order[q0]]:
                 continue
             bq = bv[order[q0]]
-            _power_rows(Ci, bq, G)
-            for d in range(4):  # two passes of six terms (a loop writing one of more than 8 arrays is not vectorised)
-                g0, g1, g2 = np.float32(G[d, 0]), np.float32(G[d, 1]), np.float32(G[d, 2])
-                g3, g4, g5 = np.float32(G[d, 3]), np.float32(G[d, 4]), np.float32(G[d, 5])
-                g6, g7, g8 = np.float32(G[d, 6]), np.float32(G[d, 7]), np.float32(G[d, 8])
-                g9, g10, g11 = np.float32(G[d, 9]), np.float32(G[d, 10]), np.float32(G[d, 11])
-                Od = Om[d]
-                for c in range(width):
-                    Od[c] = g0 * W0[c] + g1 * W1[c] + g2 * W2[c] + g3 * W3[c] + g4 * W4[c] + g5 * W5[c]
-                for c in range(width):
-                    Od[c] = Od[c] + g6 * W6[c] + g7 * W7[c] + g8 * W8[c] + g9 * W9[c] + g10 * W10[c] + g11 * W11[c]
-            O0, O1, O2, O3 = Om[0], Om[1], Om[2], Om[3]
+            g_e[ng] = e
+            g_b[ng] = bq
             for q in range(q0, a1):
                 i = order[q]
                 if done[i] or bv[i] != bq:
                     continue
                 done[i] = True
-                a = av[i]
-                f = -force[i + k0]
-                w0, w1, w2, w3 = np.float32(f), np.float32(f * a), np.float32(f * a * a), np.float32(f * a * a * a)
-                Cb = C[step[i]]
-                for c in range(width):
-                    Cb[c] += w0 * O0[c] + w1 * O1[c] + w2 * O2[c] + w3 * O3[c]
+                gcon[nq] = i
+                nq += 1
+            ng += 1
+            gptr[ng] = nq
+    # the power rows of every group and the four weights of every contact (float32, as they are used)
+    Gf = np.empty((ng, 4, 12), np.float32)
+    G = np.empty((4, 12))
+    for g in range(ng):
+        _power_rows(Cinv[group[g_e[g]]], g_b[g], G)
+        for d in range(4):
+            for j in range(12):
+                Gf[g, d, j] = np.float32(G[d, j])
+    wts = np.empty((max(nq, 1), 4), np.float32)
+    for q in range(nq):
+        i = gcon[q]
+        a = av[i]
+        f = -force[i + k0]
+        wts[q, 0] = np.float32(f)
+        wts[q, 1] = np.float32(f * a)
+        wts[q, 2] = np.float32(f * a * a)
+        wts[q, 3] = np.float32(f * a * a * a)
+    # By chunks of CHUNK columns: a chunk of every row of C stays in the cache while all the groups add to it,
+    # and two contacts of a group at two steps share one pass over its Omega.  Every C[t, c] receives the same
+    # additions, in the same order, as over whole rows one contact at a time (the same bits).
+    width = W.shape[1]
+    Om = np.empty((4, CHUNK), np.float32)
+    for c0 in range(0, width, CHUNK):
+        cw = min(CHUNK, width - c0)
+        c1 = c0 + cw
+        for g in range(ng):
+            e = g_e[g]
+            n0, n1, n2, n3 = 3 * enodes[e, 0], 3 * enodes[e, 1], 3 * enodes[e, 2], 3 * enodes[e, 3]
+            W0, W1, W2 = W[n0, c0:c1], W[n0 + 1, c0:c1], W[n0 + 2, c0:c1]
+            W3, W4, W5 = W[n1, c0:c1], W[n1 + 1, c0:c1], W[n1 + 2, c0:c1]
+            W6, W7, W8 = W[n2, c0:c1], W[n2 + 1, c0:c1], W[n2 + 2, c0:c1]
+            W9, W10, W11 = W[n3, c0:c1], W[n3 + 1, c0:c1], W[n3 + 2, c0:c1]
+            for d in range(4):  # two passes of six terms (a loop writing one of more than 8 arrays is not vectorised)
+                g0, g1, g2, g3, g4, g5 = Gf[g, d, 0], Gf[g, d, 1], Gf[g, d, 2], Gf[g, d, 3], Gf[g, d, 4], Gf[g, d, 5]
+                g6, g7, g8 = Gf[g, d, 6], Gf[g, d, 7], Gf[g, d, 8]
+                g9, g10, g11 = Gf[g, d, 9], Gf[g, d, 10], Gf[g, d, 11]
+                Od = Om[d, :cw]
+                for c in range(cw):
+                    Od[c] = g0 * W0[c] + g1 * W1[c] + g2 * W2[c] + g3 * W3[c] + g4 * W4[c] + g5 * W5[c]
+                for c in range(cw):
+                    Od[c] = Od[c] + g6 * W6[c] + g7 * W7[c] + g8 * W8[c] + g9 * W9[c] + g10 * W10[c] + g11 * W11[c]
+            O0, O1, O2, O3 = Om[0, :cw], Om[1, :cw], Om[2, :cw], Om[3, :cw]
+            q = gptr[g]
+            q1 = gptr[g + 1]
+            while q < q1:
+                ta = step[gcon[q]]
+                w0, w1, w2, w3 = wts[q, 0], wts[q, 1], wts[q, 2], wts[q, 3]
+                Ca = C[ta, c0:c1]
+                if q + 1 < q1 and step[gcon[q + 1]] != ta:  # the next contact at another step: both in one pass
+                    v0, v1, v2, v3 = wts[q + 1, 0], wts[q + 1, 1], wts[q + 1, 2], wts[q + 1, 3]
+                    Cb = C[step[gcon[q + 1]], c0:c1]
+                    for c in range(cw):
+                        o0, o1, o2, o3 = O0[c], O1[c], O2[c], O3[c]
+                        Ca[c] += w0 * o0 + w1 * o1 + w2 * o2 + w3 * o3
+                        Cb[c] += v0 * o0 + v1 * o1 + v2 * o2 + v3 * o3
+                    q += 2
+                else:
+                    for c in range(cw):
+                        Ca[c] += w0 * O0[c] + w1 * O1[c] + w2 * O2[c] + w3 * O3[c]
+                    q += 1
 
 
 @njit(cache=True, nogil=True)
@@ -221,6 +272,8 @@ def tile_add(Y, idx, i0, i1, offsets, U, row_tile, C, k, n_tiles):
     nmax = (nmax + 7) // 8 * 8  # whole vectors: the rows of a tile padded with zero basis rows
     UT = np.zeros((k, max(nmax, 8)), np.float32)
     acc = np.empty(max(nmax, 8), np.float32)
+    acc2 = np.empty(max(nmax, 8), np.float32)
+    steps = np.empty(max(i1 - i0, 1), np.int64)
     for T in range(n_tiles):
         a0, a1 = count[T], count[T + 1]
         m = a1 - a0
@@ -235,9 +288,32 @@ def tile_add(Y, idx, i0, i1, offsets, U, row_tile, C, k, n_tiles):
             for p in range(k):
                 UT[p, q] = np.float32(0.0)
         base = T * k
+        nt = 0  # the steps with contacts, taken two at a time (one pass over the tile's basis rows for both)
         for t in range(i0, i1):
-            if offsets[t + 1] == offsets[t]:
-                continue
+            if offsets[t + 1] != offsets[t]:
+                steps[nt] = t
+                nt += 1
+        for j in range(0, nt - 1, 2):
+            ta, tb = steps[j], steps[j + 1]
+            Ca, Cb = C[ta], C[tb]
+            for q in range(mp):
+                acc[q] = np.float32(0.0)
+                acc2[q] = np.float32(0.0)
+            for p in range(k):
+                ca = Ca[base + p]
+                cb = Cb[base + p]
+                Up = UT[p, :mp]
+                for q in range(mp):
+                    u = Up[q]
+                    acc[q] += ca * u
+                    acc2[q] += cb * u
+            Ya, Yb = Y[ta - i0], Y[tb - i0]
+            for q in range(m):
+                Ya[cols[a0 + q]] += acc[q]
+            for q in range(m):
+                Yb[cols[a0 + q]] += acc2[q]
+        if nt % 2:
+            t = steps[nt - 1]
             Ct = C[t]
             for q in range(mp):
                 acc[q] = np.float32(0.0)
