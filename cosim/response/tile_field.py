@@ -47,6 +47,12 @@ def _power_rows(Ci, b, G):
         G[3, j] = Ci[6, j] + b * Ci[10, j]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _distinct4(a, b, c, d):
+    """Four different steps (their rows of the coordinates can be updated in one pass)."""
+    return a != b and a != c and a != d and b != c and b != d and c != d
+
+
 @njit(cache=True, nogil=True)
 def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enodes, W, C):
     """Coordinates ``C[b]`` (n_tiles k,) float32 of every tile at every step ``b`` of a block of contacts.
@@ -149,8 +155,8 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
         wts[q, 2] = np.float32(f * a * a)
         wts[q, 3] = np.float32(f * a * a * a)
     # By chunks of CHUNK columns: a chunk of every row of C stays in the cache while all the groups add to it,
-    # and two contacts of a group at two steps share one pass over its Omega.  Every C[t, c] receives the same
-    # additions, in the same order, as over whole rows one contact at a time (the same bits).
+    # and up to four contacts of a group at as many steps share one pass over its Omega.  Every C[t, c]
+    # receives the same additions, in the same order, as over whole rows one contact at a time (the same bits).
     width = W.shape[1]
     Om = np.empty((4, CHUNK), np.float32)
     for c0 in range(0, width, CHUNK):
@@ -179,7 +185,22 @@ def tile_coefficients(s, y, force, offsets, gx, gy, x0, y_mid, Cinv, group, enod
                 ta = step[gcon[q]]
                 w0, w1, w2, w3 = wts[q, 0], wts[q, 1], wts[q, 2], wts[q, 3]
                 Ca = C[ta, c0:c1]
-                if q + 1 < q1 and step[gcon[q + 1]] != ta:  # the next contact at another step: both in one pass
+                if q + 3 < q1 and _distinct4(ta, step[gcon[q + 1]], step[gcon[q + 2]], step[gcon[q + 3]]):
+                    # the next three contacts at three other steps: all four in one pass
+                    v0, v1, v2, v3 = wts[q + 1, 0], wts[q + 1, 1], wts[q + 1, 2], wts[q + 1, 3]
+                    x0_, x1, x2, x3 = wts[q + 2, 0], wts[q + 2, 1], wts[q + 2, 2], wts[q + 2, 3]
+                    z0, z1, z2, z3 = wts[q + 3, 0], wts[q + 3, 1], wts[q + 3, 2], wts[q + 3, 3]
+                    Cb = C[step[gcon[q + 1]], c0:c1]
+                    Cc = C[step[gcon[q + 2]], c0:c1]
+                    Cd = C[step[gcon[q + 3]], c0:c1]
+                    for c in range(cw):
+                        o0, o1, o2, o3 = O0[c], O1[c], O2[c], O3[c]
+                        Ca[c] += w0 * o0 + w1 * o1 + w2 * o2 + w3 * o3
+                        Cb[c] += v0 * o0 + v1 * o1 + v2 * o2 + v3 * o3
+                        Cc[c] += x0_ * o0 + x1 * o1 + x2 * o2 + x3 * o3
+                        Cd[c] += z0 * o0 + z1 * o1 + z2 * o2 + z3 * o3
+                    q += 4
+                elif q + 1 < q1 and step[gcon[q + 1]] != ta:  # the next contact at another step: both in one pass
                     v0, v1, v2, v3 = wts[q + 1, 0], wts[q + 1, 1], wts[q + 1, 2], wts[q + 1, 3]
                     Cb = C[step[gcon[q + 1]], c0:c1]
                     for c in range(cw):
@@ -273,6 +294,8 @@ def tile_add(Y, idx, i0, i1, offsets, U, row_tile, C, k, n_tiles):
     UT = np.zeros((k, max(nmax, 8)), np.float32)
     acc = np.empty(max(nmax, 8), np.float32)
     acc2 = np.empty(max(nmax, 8), np.float32)
+    acc3 = np.empty(max(nmax, 8), np.float32)
+    acc4 = np.empty(max(nmax, 8), np.float32)
     steps = np.empty(max(i1 - i0, 1), np.int64)
     for T in range(n_tiles):
         a0, a1 = count[T], count[T + 1]
@@ -288,13 +311,39 @@ def tile_add(Y, idx, i0, i1, offsets, U, row_tile, C, k, n_tiles):
             for p in range(k):
                 UT[p, q] = np.float32(0.0)
         base = T * k
-        nt = 0  # the steps with contacts, taken two at a time (one pass over the tile's basis rows for both)
+        nt = 0  # the steps with contacts, four (then two, one) per pass over the tile's basis rows
         for t in range(i0, i1):
             if offsets[t + 1] != offsets[t]:
                 steps[nt] = t
                 nt += 1
-        for j in range(0, nt - 1, 2):
-            ta, tb = steps[j], steps[j + 1]
+        j = 0
+        while j + 3 < nt:  # four steps per pass over the basis rows, then two, then one
+            ta, tb, tc, td = steps[j], steps[j + 1], steps[j + 2], steps[j + 3]
+            Ca, Cb, Cc, Cd = C[ta], C[tb], C[tc], C[td]
+            for q in range(mp):
+                acc[q] = np.float32(0.0)
+                acc2[q] = np.float32(0.0)
+                acc3[q] = np.float32(0.0)
+                acc4[q] = np.float32(0.0)
+            for p in range(k):
+                ca, cb, cc, cd = Ca[base + p], Cb[base + p], Cc[base + p], Cd[base + p]
+                Up = UT[p, :mp]
+                for q in range(mp):
+                    u = Up[q]
+                    acc[q] += ca * u
+                    acc2[q] += cb * u
+                    acc3[q] += cc * u
+                    acc4[q] += cd * u
+            Ya, Yb, Yc, Yd = Y[ta - i0], Y[tb - i0], Y[tc - i0], Y[td - i0]
+            for q in range(m):
+                c = cols[a0 + q]
+                Ya[c] += acc[q]
+                Yb[c] += acc2[q]
+                Yc[c] += acc3[q]
+                Yd[c] += acc4[q]
+            j += 4
+        for jj in range(j, nt - 1, 2):
+            ta, tb = steps[jj], steps[jj + 1]
             Ca, Cb = C[ta], C[tb]
             for q in range(mp):
                 acc[q] = np.float32(0.0)
