@@ -28,6 +28,7 @@ from cosim.io import layout as L
 from cosim.pipeline.checkpoint import checkpoint_path, open_resume, remove_checkpoint
 from cosim.pipeline.lockstep import CoupledRun, run_lockstep, start_coupled
 from cosim.pipeline.setup import (
+    companion_outputs,
     make_source,
     open_results,
     prepare,
@@ -82,7 +83,9 @@ def run_simulation(scenario: Scenario, output: Path | None = None, overwrite: bo
         out = Path(output or scenario.run.output)
         resumed = open_resume(scenario, out)
     else:
-        out = results_path(scenario, output, overwrite)
+        out = results_path(scenario, output, overwrite,
+                           companion_outputs(Path(output or scenario.run.output),
+                                             scenario.output.figures if figures is None else figures, report))
         stale = checkpoint_path(out)
         if stale.exists():  # a checkpoint of an earlier, interrupted run of this file: it is replaced
             stale.unlink()

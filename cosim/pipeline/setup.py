@@ -332,20 +332,60 @@ def start_traffic(source: TrafficSource, n_warm: int, progress: bool = False, ba
         bar.close()
 
 
-def results_path(scenario: Scenario, output: Path | str | None, overwrite: bool) -> Path:
-    """The results file of a run (``output``, default ``run.output``), refused if it exists.
+def results_path(scenario: Scenario, output: Path | str | None, overwrite: bool,
+                 companions: tuple[Path, ...] = ()) -> Path:
+    """The results file of a run (``output``, default ``run.output``), checked before any work is done.
+
+    Refused when it exists, when the partial file of an interrupted run of it exists (it may be resumed), or
+    when one of the files the run writes next to it exists (``companions``: the report and the figures
+    folder of :func:`companion_outputs`), unless ``overwrite``; and when it cannot be written at all (a
+    folder of that name, a parent that cannot be created).
 
     Raises
     ------
     OutputExistsError
-        The file exists and ``overwrite`` is false (before any work is done).
+        Something that would be replaced exists and ``overwrite`` is false.
+    ConfigError
+        The path is a folder, or its folder cannot be created.
     """
-    from cosim.io.writer import OutputExistsError
+    from cosim.io.writer import OutputExistsError, partial_path
+    from cosim.pipeline.checkpoint import checkpoint_path
 
+    source, key = (scenario.source, "run.output") if output is None else ("--output", "output")
     out = Path(output or scenario.run.output)
-    if out.exists() and not overwrite:
+    if out.is_dir():
+        raise ConfigError(source, key, str(out), "is a folder; give the path of a results file (NAME.h5)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(source, key, str(out), f"its folder cannot be created ({exc.strerror or exc})") from None
+    if overwrite:
+        return out
+    if out.exists():
         raise OutputExistsError(f"{out} exists; pass --overwrite to replace it")
+    part = partial_path(out)
+    if part.exists():
+        ck = checkpoint_path(out)
+        how = (f"--resume continues it from its checkpoint {ck.name}; " if ck.exists() else "")
+        raise OutputExistsError(f"{part} holds the results of an interrupted run of {out.name}: {how}pass "
+                                f"--overwrite to start again and replace it")
+    for c in companions:
+        if c.is_file() or (c.is_dir() and any(c.iterdir())):
+            raise OutputExistsError(f"{c} exists (an earlier run's {'figures' if c.is_dir() else 'report'}); "
+                                    f"pass --overwrite to replace it, or --no-figures / --no-report")
     return out
+
+
+def companion_outputs(out: Path, figures: bool, report: bool) -> tuple[Path, ...]:
+    """The files a run writes next to its results file ``out``: the figures folder ``NAME_figures/`` (when
+    ``figures``) and the report ``NAME_report.html`` (when ``report``; :func:`cosim.viz.report.write_report`)."""
+    out = Path(out)
+    paths = []
+    if figures:
+        paths.append(out.parent / f"{out.stem}_figures")
+    if report:
+        paths.append(out.parent / f"{out.stem}_report.html")
+    return tuple(paths)
 
 
 def results_attrs(scenario: Scenario, kind: str) -> dict[str, Any]:

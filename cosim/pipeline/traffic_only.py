@@ -13,6 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cosim.pipeline.setup import (
+    companion_outputs,
     make_source,
     open_results,
     results_attrs,
@@ -52,7 +53,9 @@ def run_traffic(scenario: Scenario, output: Path | None = None, overwrite: bool 
     Path
         The results file written.
     """
-    out = results_path(scenario, output, overwrite)
+    want_figures = scenario.output.figures if figures is None else figures
+    out = results_path(scenario, output, overwrite,
+                       companion_outputs(Path(output or scenario.run.output), want_figures, False))
     n_warm = warmup_steps(scenario)
     n_rec = round(scenario.run.duration / scenario.traffic.step)
     writer = open_results(out, scenario, results_attrs(scenario, "traffic"), overwrite)
@@ -79,7 +82,7 @@ def run_traffic(scenario: Scenario, output: Path | None = None, overwrite: bool 
     finally:
         source.close()
     path = writer.finish()
-    if scenario.output.figures if figures is None else figures:
+    if want_figures:
         from cosim.viz.traffic import traffic_figures
 
         traffic_figures(path, path.parent / f"{path.stem}_figures")

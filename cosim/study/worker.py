@@ -128,6 +128,7 @@ def _run_or_resume(sc, out: Path, overwrite: bool, run_simulation) -> Path:
     """Resume a run of this study that was killed after a checkpoint (a lost worker, a killed study),
     else run it from the start; a checkpoint that cannot be resumed is logged and the run starts over."""
     from cosim.core.errors import ResumeError
+    from cosim.io.writer import partial_path
     from cosim.pipeline.checkpoint import checkpoint_path
 
     if not overwrite and checkpoint_path(out).exists():
@@ -137,6 +138,10 @@ def _run_or_resume(sc, out: Path, overwrite: bool, run_simulation) -> Path:
             return path
         except ResumeError as exc:
             log.warning("cannot resume %s (%s): running it from the start", out.name, exc)
+    part = partial_path(out)
+    if not overwrite and part.exists():  # this study's own interrupted run (no usable checkpoint): started again
+        log.warning("replacing %s: an interrupted run of this study that cannot be resumed", part.name)
+        part.unlink()
     return run_simulation(sc, output=out, overwrite=overwrite, progress=False, figures=False, report=False)
 
 
