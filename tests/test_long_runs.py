@@ -185,6 +185,9 @@ def test_a_run_killed_at_random_moments_leaves_a_readable_file(tmp_path) -> None
         time.sleep(rng.uniform(0.0, 3.0))
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=60)
+        with h5py.File(partial, "r", swmr=True) as f:  # plain h5py, as the README says (still marked open)
+            # written only at the end: NaN (the fill value), not a plausible zero stress or life
+            assert np.isnan(f["envelopes/stress_max"][()]).all() and np.isnan(f["fatigue/life_years"][()]).all()
         with Results(partial) as r:
             assert not r.complete and r.status == "killed"
             n = r.history_length()

@@ -267,6 +267,8 @@ class ResultsWriter:
         dtype = np.float64 if dtype is None else dtype
         n = int(np.prod(shape))
         kw = {"compression": "gzip", "compression_opts": 4, "chunks": True} if n > 64 else {}
+        if np.issubdtype(np.dtype(dtype), np.floating):  # not yet written (a killed run): NaN, not a plausible 0
+            kw["fillvalue"] = np.nan
         ds = self.h5.create_dataset(path, shape=shape, dtype=dtype, **kw)
         ds.attrs[layout.UNITS] = units
         for k, v in attrs.items():
