@@ -63,10 +63,10 @@ def test_overrides_nested_and_bare_strings() -> None:
         (scenario_text(traffic={"composition": "{ car = 0.5, bus = 0.5 }"}), "traffic.composition.bus", "0.5"),
         (scenario_text(traffic={"step": "0.105"}, run={"dt": "0.002"}), "traffic.step", "0.105"),
         (scenario_text(traffic={"density": "200.0"}), "traffic.density", "200.0"),
-        (scenario_text(traffic={"boundary": '"open"'}), "traffic.flow", "None"),
+        (scenario_text(traffic={"boundary": '"open"'}), "traffic.flow", None),  # missing: named, no "= None"
         (scenario_text(road={"roughness": '"bumpy"'}), "road.roughness", "bumpy"),
         (scenario_text(road={"iri": "2.0", "age_years": "12"}), "road.iri", "2.0"),
-        (scenario_text(bridge={"model": '"modal-file"'}), "bridge.path", "None"),
+        (scenario_text(bridge={"model": '"modal-file"'}), "bridge.path", None),
         (scenario_text(bridge={"model": '"modal-file"', "path": '"nowhere.h5"'}), "bridge.path", "nowhere.h5"),
         (scenario_text(output={"rate": "1000.0"}), "output.rate", "1000.0"),
         (scenario_text(traffic={"source": '"ca"'}), "traffic.step", "0.1"),

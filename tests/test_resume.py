@@ -242,8 +242,9 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, monkeypatch, capsys) -> 
         _run(sc, out, resume=True)
     _interrupted(sc, out, after=1, monkeypatch=monkeypatch)
     changed = loads_scenario(sc.text.replace("speed = 30.0", "speed = 31.0"), toml)
-    with pytest.raises(ResumeError, match="not the one checkpointed"):
+    with pytest.raises(ResumeError, match="not the one checkpointed") as refused:
         _run(changed, out, resume=True)
+    assert "speed = 30.0, now 31.0" in str(refused.value)  # the refusal names what changed
     assert main(["-q", "run", str(toml), "--resume", "--overwrite"]) == 2
     assert "--resume" in capsys.readouterr().err
     part = partial_path(out)
@@ -254,7 +255,7 @@ def test_resume_refuses_what_it_cannot_resume(tmp_path, monkeypatch, capsys) -> 
     _run(sc, out, resume=True)  # the partial file back: it resumes
     with pytest.raises(ResumeError, match="the run is complete"):
         _run(sc, out, resume=True)
-    assert main(["-q", "run", str(toml), "--resume"]) == 1
+    assert main(["-q", "run", str(toml), "--resume"]) == 2  # nothing to resume: bad input, not a failed run
     assert "the run is complete" in capsys.readouterr().err
 
 

@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 
 from cosim import __version__
-from cosim.core.errors import ConfigError, CosimError
+from cosim.core.errors import ConfigError, CosimError, ResumeError
 from cosim.pipeline.stop import Interrupted, TerminateAsInterrupt, interrupt_in
 
 log = logging.getLogger("cosim")
@@ -249,9 +249,10 @@ def main(argv: list[str] | None = None) -> int:
             _check_environment()
             return COMMANDS[args.command](args)
     except ConfigError as exc:
-        print(f"cosim: error: {exc}", file=sys.stderr)
+        scenario = getattr(args, "scenario", None)
+        print(f"cosim: error: {exc.in_file(scenario) if scenario is not None else exc}", file=sys.stderr)
         return 2
-    except OutputExistsError as exc:
+    except (OutputExistsError, ResumeError) as exc:  # an output in the way, nothing to resume: bad input
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:

@@ -34,7 +34,20 @@ class ConfigError(CosimError, ValueError):
         self.key = key
         self.value = value
         self.message = message
-        super().__init__(f"{self.source}: {key} = {value!r}: {message}")
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        where = f"{self.key} = {self.value!r}" if self.value is not None else self.key  # (no "= None")
+        return f"{self.source}: {where}: {self.message}"
+
+    def in_file(self, source: str | Path) -> ConfigError:
+        """The same error naming ``source`` when it was raised without one (deep in a run, where the scenario's
+        file is not known: the command line fills it in)."""
+        if self.source != "<scenario>":
+            return self
+        err = ConfigError(source, self.key, self.value, self.message)
+        err.__cause__ = self.__cause__
+        return err
 
 
 class TrafficError(CosimError, RuntimeError):

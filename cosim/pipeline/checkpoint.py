@@ -103,15 +103,66 @@ def source_path(results: Path) -> Path:
     return results.with_name(f"{results.name.removesuffix('.h5')}.resume-source.h5")
 
 
+def _hashed(scenario: Scenario) -> Scenario:
+    """The scenario without the keys that change no result (``run.checkpoint_every``, ``output.flush_interval``)."""
+    return dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, checkpoint_every=0.0),
+                               output=dataclasses.replace(scenario.output, flush_interval=1.0))
+
+
 def scenario_hash(scenario: Scenario) -> str:
     """SHA-256 of the effective scenario (its TOML form) without the keys that change no result
     (``run.checkpoint_every``, ``output.flush_interval``), with the contents of its input files (site data, a
     road profile, a modal file: :func:`cosim.scenario.inputs.content_digest`)."""
     from cosim.scenario.inputs import content_digest
 
-    sc = dataclasses.replace(scenario, run=dataclasses.replace(scenario.run, checkpoint_every=0.0),
-                             output=dataclasses.replace(scenario.output, flush_interval=1.0))
-    return content_digest(sc)
+    return content_digest(_hashed(scenario))
+
+
+def scenario_identity(scenario: Scenario) -> dict[str, Any]:
+    """What :func:`scenario_hash` digests, kept in a checkpoint so that a refused resume can name what changed:
+    ``{"toml": the effective scenario, "files": {key: SHA-256 of the input file}}``."""
+    from cosim.scenario.inputs import file_digest, input_files
+
+    sc = _hashed(scenario)
+    return {"toml": sc.to_toml(), "files": {key: file_digest(path) for key, path in input_files(sc)}}
+
+
+def _flat(table: dict, prefix: str = "") -> dict[str, Any]:
+    """``{"section.key": value}`` of a TOML table; arrays of tables as ``key[i].sub``."""
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for i, x in enumerate(v):
+                out.update(_flat(x, f"{prefix}{k}[{i}]."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def what_changed(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The scenario keys and input files that differ between two :func:`scenario_identity` values (as
+    ``"run.duration = 60.0, now 30.0"``, ``"road.profile: the file's contents"``); empty when unknown."""
+    import tomllib
+
+    if not old or "toml" not in old:
+        return []
+    try:
+        a, b = _flat(tomllib.loads(old["toml"])), _flat(tomllib.loads(new["toml"]))
+    except tomllib.TOMLDecodeError:
+        return []
+    out = []
+    for key in sorted(set(a) | set(b)):
+        if a.get(key) != b.get(key):
+            was = repr(a[key]) if key in a else "(not set)"
+            now = repr(b[key]) if key in b else "(not set)"
+            out.append(f"{key} = {was}, now {now}")
+    fa, fb = old.get("files", {}), new.get("files", {})
+    for key in sorted(set(fa) | set(fb)):
+        if fa.get(key) != fb.get(key):
+            out.append(f"{key}: the file's contents" if key in fa and key in fb else f"{key}: the file")
+    return out
 
 
 # -- the state of a run -----------------------------------------------------------------------------
@@ -165,6 +216,8 @@ class Checkpoint:
         Rows of every growing dataset of the results file, by path.
     state
         The run's state (:func:`run_state`).
+    identity
+        :func:`scenario_identity` of the run's scenario (empty in a checkpoint that does not hold it).
     """
 
     step: int
@@ -172,11 +225,13 @@ class Checkpoint:
     scenario_hash: str
     rows: dict[str, int]
     state: _state.State
+    identity: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def write_checkpoint(path: Path, step: int, time: float, digest: str, rows: dict[str, int],
-                     state: _state.State) -> None:
-    """Write a checkpoint atomically: into ``path.tmp``, fsynced, then renamed over ``path``."""
+                     state: _state.State, identity: dict[str, Any] | None = None) -> None:
+    """Write a checkpoint atomically: into ``path.tmp``, fsynced, then renamed over ``path``
+    (``identity``: :func:`scenario_identity`, to name what changed when a resume is refused)."""
     arrays: dict[str, np.ndarray] = {}
     none = []
     for k, v in state.items():
@@ -185,7 +240,7 @@ def write_checkpoint(path: Path, step: int, time: float, digest: str, rows: dict
         else:
             arrays[f"s/{k}"] = np.asarray(v)
     meta = {"version": VERSION, "step": int(step), "time": float(time), "scenario_hash": digest,
-            "rows": {k: int(n) for k, n in rows.items()}, "none": none}
+            "rows": {k: int(n) for k, n in rows.items()}, "none": none, "identity": identity or {}}
     arrays["meta"] = np.array(json.dumps(meta))
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -218,7 +273,7 @@ def read_checkpoint(path: Path) -> Checkpoint:
     for k in meta["none"]:
         state[k] = None
     return Checkpoint(int(meta["step"]), float(meta["time"]), str(meta["scenario_hash"]),
-                      {k: int(n) for k, n in meta["rows"].items()}, state)
+                      {k: int(n) for k, n in meta["rows"].items()}, state, dict(meta.get("identity", {})))
 
 
 class Checkpointer:
@@ -236,13 +291,17 @@ class Checkpointer:
         :func:`scenario_hash` of the run's scenario.
     start
         The step the loop starts after (0, or the step of the checkpoint resumed from).
+    identity
+        :func:`scenario_identity` of the run's scenario (stored with every checkpoint).
     """
 
-    def __init__(self, path: Path, every: float, dt: float, digest: str, start: int = 0) -> None:
+    def __init__(self, path: Path, every: float, dt: float, digest: str, start: int = 0,
+                 identity: dict[str, Any] | None = None) -> None:
         self.path = Path(path)
         self.every_steps = max(1, round(every / dt))
         self.dt = dt
         self.digest = digest
+        self.identity = identity or {}
         self.next = (start // self.every_steps + 1) * self.every_steps
         self.written = 0
         self.last: int | None = None
@@ -255,7 +314,7 @@ class Checkpointer:
         """Flush the results file, then write the checkpoint of the state after step ``kb``."""
         run.writer.flush()
         state = run_state(run, bound)
-        write_checkpoint(self.path, kb, kb * self.dt, self.digest, run.writer.rows(), state)
+        write_checkpoint(self.path, kb, kb * self.dt, self.digest, run.writer.rows(), state, self.identity)
         self.written += 1
         self.last = kb
         while self.next <= kb:
@@ -310,9 +369,11 @@ def open_resume(scenario: Scenario, out: Path) -> Resume:
     cp = read_checkpoint(ck)
     digest = scenario_hash(scenario)
     if cp.scenario_hash != digest:
-        raise ResumeError(f"the scenario or one of its input files is not the one checkpointed in {ck} (hash "
-                          f"{cp.scenario_hash[:12]}, now {digest[:12]}): resume with the same scenario file, --set "
-                          "overrides and data files, or start again with --overwrite")
+        changed = what_changed(cp.identity, scenario_identity(scenario))
+        what = ("changed: " + "; ".join(changed)) if changed else (f"hash {cp.scenario_hash[:12]}, now {digest[:12]}")
+        raise ResumeError(f"the scenario or one of its input files is not the one checkpointed in {ck} ({what}): "
+                          "resume with the same scenario file, --set overrides and data files, or start again "
+                          "with --overwrite")
     src = source_path(out)
     part = partial_path(out)
     if not src.exists():

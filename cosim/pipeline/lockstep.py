@@ -266,7 +266,7 @@ def _checkpointer(run: CoupledRun):
         return None
     start = 0 if run.resumed is None else run.resumed[0]
     return ckp.Checkpointer(ckp.checkpoint_path(run.writer.path), every, run.clock.dt,
-                            ckp.scenario_hash(run.scenario), start)
+                            ckp.scenario_hash(run.scenario), start, ckp.scenario_identity(run.scenario))
 
 
 def _resumed(run: CoupledRun, resume: Any) -> CoupledRun:
