@@ -76,3 +76,58 @@ def test_output_that_is_a_folder_or_cannot_be_created(tmp_path, capsys) -> None:
     assert main(["-q", "run", str(PROTO), "-o", str(blocked / "sub" / "x.h5"), *SHORT]) == 2
     err = capsys.readouterr().err
     assert "x.h5" in err and "cannot be created" in err
+
+
+SITE = ROOT / "scenarios" / "site.toml"
+
+
+@pytest.mark.parametrize("scenario, sets, key", [
+    (SITE, ["run.warmup=10"], "run.warmup"),  # site traffic: the slowest class cannot reach the bridge
+    (PROTO, ["traffic.lanes=6"], "traffic.lanes"),  # 6 lanes of 3.66 m on an 18.76 m deck
+    (PROTO, ["output.points=[[500.0, 3.0]]"], "output.points[0]"),  # beyond the 73.7 m deck
+    (PROTO, ["bridge.correction_tile=0.1"], "bridge.correction_tile"),  # hundreds of GiB
+])
+def test_validate_refuses_what_run_refuses(tmp_path, capsys, scenario, sets: list[str], key: str) -> None:
+    """``cosim validate`` gives the verdict of ``cosim run``, and ``run`` refuses before it writes anything."""
+    args = [a for s in sets for a in ("--set", s)]
+    assert main(["validate", str(scenario), *args]) == 2
+    err_validate = capsys.readouterr().err
+    assert key in err_validate and str(scenario) in err_validate
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(scenario), "-o", str(out), *args, "--no-figures", "--no-report"]) == 2
+    err_run = capsys.readouterr().err
+    assert key in err_run and "<scenario>" not in err_run
+    assert not out.exists() and not (tmp_path / "r.partial.h5").exists()
+
+
+@pytest.mark.parametrize("rows, expect", [
+    ("distance,left,right\n0,0,0\n1,abc,0\n2,0,0\n3,0,0\n4,0,0\n", "left"),
+    ("distance,left,right\n0,0,0\n2,0,0\n1,0,0\n3,0,0\n", "increase"),
+    ("distance,left,right\n0,0,0\n1,0,0\n2,0,0\n", "4 samples"),
+])
+def test_validate_reads_a_measured_profile(tmp_path, capsys, rows: str, expect: str) -> None:
+    prof = tmp_path / "profile.csv"
+    prof.write_text(rows)
+    toml = tmp_path / "measured.toml"  # the prototype on this profile (no random roughness)
+    toml.write_text(PROTO.read_text().replace('roughness = "good"', f'profile = "{prof.as_posix()}"'))
+    assert main(["validate", str(toml)]) == 2
+    err = capsys.readouterr().err
+    assert "profile.csv" in err and expect in err
+
+
+@pytest.mark.parametrize("content", [b"not an hdf5 file", None])
+def test_modal_file_that_is_not_one_is_a_clear_error(tmp_path, capsys, content) -> None:
+    bad = tmp_path / "modes.h5"
+    if content is None:  # an HDF5 file, but not a modal file
+        import h5py
+
+        with h5py.File(bad, "w") as f:
+            f["x"] = [1.0]
+    else:
+        bad.write_bytes(content)
+    sets = ["--set", "bridge.model=modal-file", "--set", f'bridge.path="{bad.as_posix()}"',
+            "--set", "bridge.static_correction=false"]
+    for cmd in (["validate", str(PROTO)], ["-q", "run", str(PROTO), "-o", str(tmp_path / "m.h5")]):
+        assert main([*cmd, *sets]) == 2
+        err = capsys.readouterr().err
+        assert "bridge.path" in err and "modes.h5" in err and "cannot be read as a cosim modal file" in err

@@ -62,6 +62,24 @@ def build_structure(cfg) -> fe.StructureModel:
     raise ValueError(f"model {cfg.model!r} has no structure to assemble")
 
 
+def read_modal_file(path: Path, key_value: str, source: str | Path | None = None) -> ModalModel:
+    """The modal model of the file ``bridge.path`` (``key_value`` as the scenario gives it, ``path`` resolved).
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read as a cosim modal file (not HDF5, another kind of file, a newer format), naming
+        ``bridge.path`` and the reason.
+    """
+    from cosim.core.errors import ConfigError
+
+    try:
+        return read_modal(path)
+    except (OSError, ValueError, KeyError) as exc:
+        raise ConfigError(source, "bridge.path", key_value,
+                          f"cannot be read as a cosim modal file ({path}): {exc}") from None
+
+
 def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> ModalModel:
     """The :class:`ModalModel` of a ``[bridge]`` table.
 
@@ -87,7 +105,7 @@ def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> M
             from cosim.core.errors import ConfigError
 
             raise ConfigError(None, "bridge.path", cfg.path, f"file not found ({p})")
-        mm = read_modal(p)
+        mm = read_modal_file(p, cfg.path)
         if cfg.max_frequency is not None:
             mm = mm.select(mm.frequencies <= cfg.max_frequency)
         elif cfg.n_modes is not None and cfg.n_modes < mm.n_modes:

@@ -197,14 +197,8 @@ def prepare(scenario: Scenario) -> RunInputs:
     from cosim.pipeline.bridge import modal_model_from_config
 
     modal = modal_model_from_config(scenario.bridge, scenario.base_dir)
-    path = road_path(scenario)
-    if abs(path.bridge - float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0])) > 1e-6:
-        path = type(path)(approach=path.approach, bridge=float(modal.mesh.grid_x[-1] - modal.mesh.grid_x[0]),
-                          exit=path.exit, lanes=path.lanes, lane_width=path.lane_width, periodic=path.periodic)
-    width = float(modal.mesh.grid_y[-1] - modal.mesh.grid_y[0])
-    if modal.kind == "plate" and path.lanes * path.lane_width > width + 1e-9:
-        raise ConfigError(scenario.source, "traffic.lanes", scenario.traffic.lanes,
-                          f"{path.lanes} lanes of {path.lane_width} m do not fit on the {width:.2f} m deck")
+    path = path_on(scenario, modal.mesh)
+    check_deck(scenario, modal.mesh, modal.kind)
     road = road_profile(scenario.road, path, seeds.generator(scenario.run.seed, "road"), scenario.base_dir)
     if road.phi0 == 0.0:
         road = None
@@ -217,6 +211,43 @@ def prepare(scenario: Scenario) -> RunInputs:
     for v in scenario.traffic.vehicles:  # build every listed vehicle now: bad values fail before the run
         vehicle_model(v)
     return RunInputs(modal, path, road, np.asarray(nodes), np.asarray(elements))
+
+
+def path_on(scenario: Scenario, mesh) -> RoadPath:
+    """The scenario's road path with the bridge length of its deck mesh."""
+    path = road_path(scenario)
+    length = float(mesh.grid_x[-1] - mesh.grid_x[0])
+    if abs(path.bridge - length) > 1e-6:
+        path = type(path)(approach=path.approach, bridge=length, exit=path.exit, lanes=path.lanes,
+                          lane_width=path.lane_width, periodic=path.periodic)
+    return path
+
+
+def check_deck(scenario: Scenario, mesh, kind: str) -> None:
+    """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
+    fit on a plate deck, ``output.points`` lie on the deck, and the tiled residual (``bridge.correction_tile``)
+    fits in memory.
+
+    Raises
+    ------
+    ConfigError
+        Naming the scenario file, the key and the value.
+    """
+    width = float(mesh.grid_y[-1] - mesh.grid_y[0])
+    lanes, lane_width = scenario.traffic.lanes, scenario.traffic.lane_width
+    if kind == "plate" and lanes * lane_width > width + 1e-9:
+        raise ConfigError(scenario.source, "traffic.lanes", lanes,
+                          f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
+    gx, gy = mesh.grid_x, mesh.grid_y
+    for i, (x, y) in enumerate(np.asarray(scenario.output.points, float).reshape(-1, 2).tolist()):
+        if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):
+            raise ConfigError(scenario.source, f"output.points[{i}]", [x, y],
+                              f"not on the deck: x in [{gx[0]:g}, {gx[-1]:g}] m, y in [{gy[0]:g}, {gy[-1]:g}] m")
+    cfg = scenario.bridge
+    if scenario.output.deck and cfg.static_correction and cfg.model != "modal-file":
+        from cosim.pipeline.bridge import check_tiles_memory
+
+        check_tiles_memory(cfg, mesh, scenario.source)
 
 
 def check_output_ids(scenario: Scenario, mesh, nodes=None, elements=None) -> None:
@@ -240,29 +271,40 @@ def deck_mesh(scenario: Scenario):
     The structure is assembled (a fraction of a second for the prototype) or, for a modal file, the
     file is read.
     """
+    return _deck(scenario)[0]
+
+
+def _deck(scenario: Scenario):
+    """``(mesh, kind)`` of the scenario's bridge without its modes (:func:`deck_mesh`)."""
     from cosim.pipeline.bridge import build_structure
 
     b = scenario.bridge
     if b.model == "modal-file":
-        from cosim.bridge.modal_io import read_modal
+        from cosim.pipeline.bridge import read_modal_file
 
         p = Path(b.path)
-        return read_modal(p if p.is_absolute() else scenario.base_dir / p).mesh
-    return build_structure(b).mesh
+        mm = read_modal_file(p if p.is_absolute() else scenario.base_dir / p, b.path, scenario.source)
+        return mm.mesh, mm.kind
+    st = build_structure(b)
+    return st.mesh, st.kind
 
 
 def validate_outputs(scenario: Scenario) -> None:
-    """The checks of :func:`prepare` that need the bridge's mesh but not its modes: output ids exist, the
-    tiled residual (``bridge.correction_tile``) fits in memory, listed vehicles can be built."""
-    mesh = deck_mesh(scenario)
+    """The checks of :func:`prepare` (and of the traffic source) that need no modes, for ``cosim validate``:
+    output ids and points on the deck, the lanes fit (:func:`check_deck`), the tiled residual fits in memory,
+    listed vehicles can be built, a measured road profile reads, site traffic has the warm-up it needs."""
+    mesh, kind = _deck(scenario)
     check_output_ids(scenario, mesh)
-    cfg = scenario.bridge
-    if scenario.output.deck and cfg.static_correction and cfg.model != "modal-file":
-        from cosim.pipeline.bridge import check_tiles_memory
-
-        check_tiles_memory(cfg, mesh, scenario.source)
+    check_deck(scenario, mesh, kind)
     for v in scenario.traffic.vehicles:
         vehicle_model(v)
+    if scenario.road.profile is not None:  # its contents (rows, columns, spacing) as the run reads them
+        road_profile(scenario.road, path_on(scenario, mesh), seeds.generator(scenario.run.seed, "road"),
+                     scenario.base_dir)
+    if scenario.traffic.source == "site":
+        from cosim.traffic.site import check_warmup
+
+        check_warmup(scenario)
 
 
 def make_source(scenario: Scenario, path: RoadPath | None = None) -> TrafficSource:

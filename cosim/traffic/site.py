@@ -69,6 +69,25 @@ with this; lane 3 has no lane to its left).  ``traffic.sumo.lane_change_params =
 0 }`` restores SUMO's rule."""
 
 
+def check_warmup(scenario: Scenario, site=None, classes=None) -> None:
+    """ConfigError when ``run.warmup`` is shorter than the slowest site class needs from the start of the road
+    (``traffic.sumo.lead_in + road.approach_length``) to the bridge (its mean counted speed; the speed limit
+    without speeds).  ``site``, ``classes``: the checked site and its classes (read from the scenario when
+    None: ``cosim validate``)."""
+    from cosim.site.demand import speed_tables
+
+    site = scenario_site.check(scenario) if site is None else site
+    classes = site.counts.by_model_class().classes if classes is None else classes
+    mean, _ = speed_tables(site, classes)
+    v = float(np.nanmin(mean)) if np.isfinite(mean).any() else scenario.traffic.speed_limit
+    distance = scenario.traffic.sumo.lead_in + scenario.road.approach_length
+    need = distance / v
+    if scenario.run.warmup < need:
+        raise ConfigError(scenario.source, "run.warmup", scenario.run.warmup,
+                          f"site traffic needs a warm-up of at least {need:.0f} s: the slowest vehicles take "
+                          f"that long from the start of the road ({distance:g} m) to the bridge")
+
+
 class SiteTraffic(SumoTraffic):
     """SUMO traffic that reproduces a site (module docstring).
 
@@ -128,13 +147,7 @@ class SiteTraffic(SumoTraffic):
         return self._types[type_id]
 
     def _check_warmup(self, scenario: Scenario) -> None:
-        mean, _ = self._speeds()
-        v = float(np.nanmin(mean)) if np.isfinite(mean).any() else scenario.traffic.speed_limit
-        need = self.distance / v
-        if scenario.run.warmup < need:
-            raise ConfigError(scenario.source, "run.warmup", scenario.run.warmup,
-                              f"site traffic needs a warm-up of at least {need:.0f} s: the slowest vehicles take "
-                              f"that long from the start of the road ({self.distance:g} m) to the bridge")
+        check_warmup(scenario, self.site, self.site_classes)
 
     def _speeds(self) -> tuple[np.ndarray, np.ndarray]:
         from cosim.site.demand import speed_tables
