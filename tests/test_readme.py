@@ -50,3 +50,18 @@ def test_no_absolute_paths_of_this_machine() -> None:
         # does not match itself)
         pattern = "/" + "work/|/" + "root/\\.|/" + "tmp/pytest"
         assert not re.search(pattern, text), path
+
+
+def test_the_python_example_runs(tmp_path) -> None:
+    """The README's "From Python" block, on a short run of the main job (its file name replaced)."""
+    from cosim.cli.main import main
+
+    block = README.split("From Python:", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    out = tmp_path / "example.h5"
+    assert main(["-q", "run", str(ROOT / "scenarios" / "prototype.toml"), "-o", str(out), "--set", "run.duration=0.5",
+                 "--set", "run.warmup=2.0", "--no-figures", "--no-report"]) == 0
+    code = block.replace('"results/prototype-busy-good.h5"', repr(str(out)))
+    assert repr(str(out)) in code
+    scope: dict = {}
+    exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - the README's own example
+    assert scope["w"].shape[1] == 3 and scope["s"].shape[1:] == (2, 3) and scope["d"].ndim == 1

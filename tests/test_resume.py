@@ -443,7 +443,7 @@ def test_a_signal_stops_at_the_end_of_its_block_with_a_checkpoint_there(tmp_path
     cp = ckp.read_checkpoint(ckp.checkpoint_path(out))
     assert cp.step == 1250
     with Results(partial_path(out)) as r:
-        assert r.status == "failed" and r.attrs["error"].startswith(f"Interrupted: {signal.Signals(signum).name}")
+        assert r.status == "interrupted" and r.attrs["error"].startswith(f"Interrupted: {signal.Signals(signum).name}")
         # samples 0 .. 2.5 s at 200 Hz, every one up to the stop: on disk, or in the checkpoint's buffer
         assert len(r.get("time")) == cp.rows["time"] + cp.state["response/_nbuf"] == 501
     _run(sc, out, resume=True)

@@ -138,13 +138,14 @@ class Results:
     # -- file handling -------------------------------------------------------------------------
     @property
     def status(self) -> str:
-        """"complete", "failed" (the run stopped with an error, recorded in :attr:`error`), "killed"
-        (the process was killed: the data up to its last flush) or "incomplete" (still being written,
-        or stopped before its end without a record of why)."""
+        """"complete", "interrupted" (stopped by Ctrl-C or SIGTERM, recorded in :attr:`error`; with a
+        checkpoint ``cosim run --resume`` continues it), "failed" (the run stopped with an error, recorded in
+        :attr:`error`), "killed" (the process was killed: the data up to its last flush) or "incomplete" (still
+        being written, or stopped before its end without a record of why)."""
         if self.complete:
             return "complete"
         if self.error:
-            return "failed"
+            return "interrupted" if self.error.startswith(("Interrupted", "KeyboardInterrupt")) else "failed"
         return "killed" if self.killed else "incomplete"
 
     def close(self) -> None:
