@@ -131,3 +131,20 @@ def test_modal_file_that_is_not_one_is_a_clear_error(tmp_path, capsys, content) 
         assert main([*cmd, *sets]) == 2
         err = capsys.readouterr().err
         assert "bridge.path" in err and "modes.h5" in err and "cannot be read as a cosim modal file" in err
+
+
+def test_an_implausible_measured_profile_is_reported(tmp_path, caplog) -> None:
+    """Elevations in millimetres read as metres (here +-5 m waves): the run says so (IRI in the thousands)."""
+    import logging
+
+    import numpy as np
+
+    x = np.arange(0.0, 400.0, 0.25)
+    z = 5.0 * np.sin(2 * np.pi * x / 3.0)
+    prof = tmp_path / "mm_as_m.csv"
+    prof.write_text("distance,left,right\n" + "".join(f"{a:.3f},{b:.6f},{b:.6f}\n" for a, b in zip(x, z)))
+    toml = tmp_path / "measured.toml"
+    toml.write_text(PROTO.read_text().replace('roughness = "good"', f'profile = "{prof.as_posix()}"'))
+    with caplog.at_level(logging.WARNING):
+        main(["-q", "run", str(toml), "-o", str(tmp_path / "m.h5"), *SHORT, "--no-figures", "--no-report"])
+    assert any("mm_as_m.csv" in r.getMessage() and "in metres" in r.getMessage() for r in caplog.records)

@@ -8,6 +8,7 @@ file before any work), :func:`prepare` (modes, road, output selection; bad input
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,8 @@ from cosim.road.roughness import RoadProfile
 from cosim.scenario.model import RoadConfig, Scenario, resolve_phi0, road_path
 from cosim.traffic.base import TrafficSource
 from cosim.vehicles.models import VehicleModel, vehicle_model
+
+log = logging.getLogger(__name__)
 
 
 def _model_factory(source: TrafficSource):
@@ -138,6 +141,12 @@ def road_profile(road: RoadConfig, path: RoadPath, rng: np.random.Generator,
                              tracks=road.tracks, label=label)
 
 
+IRI_IMPLAUSIBLE: float = 20.0
+"""IRI [m/km] above which a measured profile is reported as implausible (a very poor paved road is 8-12 m/km,
+Sayers, Gillespie & Paterson, World Bank Technical Paper 46, 1986, Fig. 1; millimetres read as metres give
+thousands)."""
+
+
 def road_iri(road: RoadProfile, path: RoadPath, dx: float = 0.05) -> tuple[float, float]:
     """IRI [m/km] of the left and right wheel tracks of ``road`` over the path (Golden Car, ASTM E1926,
     :func:`cosim.road.iri.iri`), sampled every ``dx`` [m] from the start of the approach road to the end of
@@ -157,6 +166,9 @@ def road_attrs(scenario: Scenario, road: RoadProfile | None, path: RoadPath, len
     if road is None:
         return {}
     left, right = road_iri(road, path)
+    if scenario.road.profile and max(left, right) > IRI_IMPLAUSIBLE:
+        log.warning("road.profile %s: IRI %.3g / %.3g m/km (left / right) is beyond any road in service (a very poor "
+                    "road is 8-12 m/km): are its elevations in metres?", scenario.road.profile, left, right)
     phi0 = float(road.phi0)
     fp = scenario.road.footprint
     return {"profile": Path(scenario.road.profile).name if scenario.road.profile else "generated", "phi0": phi0,
