@@ -68,7 +68,7 @@ class TilePack(NamedTuple):
     n_tiles: int
     trows: np.ndarray  # (R,) int64 the rows tile by tile
     tptr: np.ndarray  # (n_tiles + 1,) int64 tile T has trows[tptr[T]:tptr[T + 1]]
-    UabsT: np.ndarray  # (k, R) float64 |U| of the rows in trows order
+    UabsT: np.ndarray  # (k, R) float32 |U| of the rows in trows order (exact: U is float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,7 +118,8 @@ class TiledFarField:
 
     def kernel_pack(self, mesh: deckmod.DeckMesh) -> TilePack:
         """The arrays of the run's kernels (:class:`TilePack`): ``W`` and ``U`` in float32 (subnormals flushed:
-        they make the arithmetic slow); for the bound, the rows tile by tile and their ``|U|`` in float64."""
+        they make the arithmetic slow); for the bound, the rows tile by tile and their ``|U|`` (float32, exact: half
+        the memory a run of the bound streams, 5 MB in float64 on the prototype)."""
         uniq, inv = deckmod.size_groups(mesh)
         W = np.array(self.W, np.float32).reshape(self.W.shape[0], -1)
         W[np.abs(W) < 1e-30] = 0.0
@@ -127,7 +128,7 @@ class TiledFarField:
         trows = np.argsort(self.row_tile, kind="stable").astype(np.int64)  # rows tile by tile
         tptr = np.zeros(self.n_tiles + 1, np.int64)
         np.cumsum(np.bincount(self.row_tile, minlength=self.n_tiles), out=tptr[1:])
-        UabsT = np.ascontiguousarray(np.abs(U[trows].astype(np.float64)).T)  # (k, R), columns in trows order
+        UabsT = np.ascontiguousarray(np.abs(U[trows]).T)  # (k, R) float32, columns in trows order
         return TilePack(np.ascontiguousarray(fe.acm_cinv(uniq[:, 0], uniq[:, 1]), np.float64),
                         np.ascontiguousarray(inv, np.int64), np.ascontiguousarray(mesh.element_index_nodes, np.int64),
                         np.ascontiguousarray(W), np.ascontiguousarray(U), np.ascontiguousarray(self.row_tile, np.int64),

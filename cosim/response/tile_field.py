@@ -221,8 +221,8 @@ def tile_bound(trows, tptr, UabsT, C, i0, i1, offsets, k, extra):
     ``sum_p |U[r, p]| max_t |C[t, T(r) k + p]|`` over the steps with contacts, times ``(1 + 1.01 gamma_k)
     (1 + 1e-12)``: the float32 inner product :func:`tile_add` computes is within that of zero (the float64
     rounding of the bound itself, ``k`` terms, is far inside the ``1e-12``).  The rows are taken tile by tile
-    (``trows``, ``tptr``; ``UabsT`` (k, R) their ``|U|`` in that order), the sum over ``p`` vectorised over the
-    tile's rows.  Returns False (nothing added) when no step of the run has a contact.
+    (``trows``, ``tptr``; ``UabsT`` (k, R) float32 their ``|U|`` in that order), the sum over ``p`` (float64)
+    vectorised over the tile's rows.  Returns False (nothing added) when no step of the run has a contact.
     """
     width = C.shape[1]
     cmax = np.zeros(width)
@@ -257,7 +257,7 @@ def tile_bound(trows, tptr, UabsT, C, i0, i1, offsets, k, extra):
                 continue
             Up = UabsT[p, a0:a1]
             for q in range(m):
-                acc[q] += Up[q] * cp
+                acc[q] += np.float64(Up[q]) * cp
         for q in range(m):
             extra[trows[a0 + q]] += acc[q] * grow
     return True
