@@ -4,7 +4,7 @@ Subcommands::
 
     cosim validate FILE [--set k=v ...]                  check a scenario without running it
     cosim traffic FILE [--set k=v ...] [-o FILE.h5]      traffic alone: results file + figures
-    cosim modes FILE [--json] [-o FILE.h5] [-d DIR]      the bridge's modal table, modes file, mode shapes
+    cosim modes FILE [--json] [-o FILE.h5] [-d DIR] [--overwrite]   the modal table, modes file, mode shapes
     cosim vehicles [--json]                              the vehicle library
     cosim run FILE [--set k=v ...] [-o FILE.h5]          the coupled bridge-traffic simulation
     cosim compare-traffic FILE [--densities 5:60:5] [--duration S] [-d DIR]   SUMO against the CA reference
@@ -92,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     _file_arg(p, "write the modes to FILE.h5 (cosim modal format, for bridge.model = \"modal-file\")",
               old="--export")
     _dir_arg(p, "plot the mode shapes into DIR", old="--plot")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing modes file and mode-shape plots")
 
     p = sub.add_parser("vehicles", help="list the vehicle library with DOFs, weights and frequencies")
     p.add_argument("--json", action="store_true", help="print as JSON")
@@ -162,7 +163,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     from cosim.scenario.loading import load_scenario
 
     sc = load_scenario(args.scenario, args.overrides)
-    return run_modes(sc, json_out=args.json, plot_dir=args.out_dir, export=args.output)
+    return run_modes(sc, json_out=args.json, plot_dir=args.out_dir, export=args.output, overwrite=args.overwrite)
 
 
 def _cmd_vehicles(args: argparse.Namespace) -> int:
