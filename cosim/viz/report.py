@@ -16,12 +16,15 @@ import html
 import logging
 import sys
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
+from cosim.core.errors import ConfigError
 from cosim.core.units import KMH_PER_MS, KN
+from cosim.io import layout as L
 from cosim.io.reader import Results
 from cosim.io.summary import element_extremes, fatigue_summary, node_extremes
 from cosim.viz.format import fmt_si
@@ -229,20 +232,20 @@ def _site_fit(fit: np.ndarray, ta: dict[str, Any], figs: dict[str, Path]) -> str
         return "-" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, p)
 
     out = ["<h3>Fit to the site data</h3>",
-           '<p class="note">A virtual detector (one SUMO induction loop per lane at the bridge entrance) recorded '
-           "every vehicle of the recorded time; the counts are compared per lane x class x count interval (the "
-           "intervals wholly inside the recorded time) by the GEH statistic of the hourly-equivalent flows.</p>"]
+           ('<p class="note">A virtual detector (one SUMO induction loop per lane at the bridge entrance) recorded '
+            "every vehicle of the recorded time; the counts are compared per lane x class x count interval (the "
+            "intervals wholly inside the recorded time) by the GEH statistic of the hourly-equivalent flows.</p>")]
     share, total = rows("geh_share_below_5"), rows("total_flow")
     head: list[tuple[str, Any]] = []
     if len(share):
         head.append((f"counts with GEH < {GEH_LIMIT:g}", f"{100 * share['statistic'][0]:.1f} % of {share['n_site'][0]}"))
     if len(total):
-        head.append(("vehicles simulated / counted", f"{total['n_sim'][0]} / {total['n_site'][0]} "
-                                                     f"({100 * total['statistic'][0]:+.2f} %)"))
+        head.append(("vehicles simulated / counted", (f"{total['n_sim'][0]} / {total['n_site'][0]} "
+                                                      f"({100 * total['statistic'][0]:+.2f} %)")))
     g = rows("gross_weight_ks")
     if len(g):
-        head.append(("heavy-vehicle gross weight, KS D", f"{g['statistic'][0]:.3f} ({g['n_sim'][0]} vehicles against "
-                                                         f"{g['n_site'][0]} WIM records)"))
+        head.append(("heavy-vehicle gross weight, KS D", (f"{g['statistic'][0]:.3f} ({g['n_sim'][0]} vehicles "
+                                                          f"against {g['n_site'][0]} WIM records)")))
     a = rows("axle_count_ks")
     if len(a):
         head.append(("axle count, KS D", f"{a['statistic'][0]:.3f}"))
@@ -363,8 +366,6 @@ PUBLISHED_DLC = "0.05-0.3 for heavy vehicles on highways (Cebon 1999, Handbook o
 
 def _wheels(res: Results) -> str:
     """The road (profile, IRI) and the dynamic wheel loads per class, beside published measured DLC."""
-    from cosim.io import layout as L
-
     out = []
     road = res.group_attrs(L.ROAD) if res.has(L.ROAD) else {}
     if road:
@@ -432,7 +433,6 @@ def _fatigue(res: Results, figs: dict[str, Path]) -> str:
 
 def _index(figs: dict[str, Path]) -> str:
     from cosim.viz.deck import FIGURES
-
     from cosim.viz.site import SITE_FIGURES
 
     caps = dict(TRAFFIC_FIGURES)
@@ -465,7 +465,7 @@ def report_html(res: Results, figures: dict[str, Path]) -> str:
     }
     nav = "".join(f'<a href="#{k}">{_e(t)}</a>' for k, t in SECTIONS)
     secs = "".join(f'<section id="{k}"><h2>{_e(t)}</h2>{body[k]}</section>' for k, t in SECTIONS)
-    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     title = f"cosim report: {res.name}"
     return (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
             f"<style>{CSS}</style></head><body><h1>{_e(title)}</h1>"
@@ -497,9 +497,12 @@ def write_report(results_path: str | Path, out_dir: str | Path | None = None,
     ------
     FileNotFoundError
         "results file not found: PATH" (before anything is written).
+    ConfigError
+        The file is not a cosim results file (:func:`check_results_file`; before anything is written).
     """
     results_path = Path(results_path)
-    Results(results_path).close()  # a missing or unreadable file fails here, before any output
+    check_results_file(results_path)  # a missing file or another kind of file fails here, before any output
+    Results(results_path).close()  # an unreadable one too
     out = Path(out_dir) if out_dir is not None else results_path.parent
     out.mkdir(parents=True, exist_ok=True)
     page = out / f"{results_path.stem}_report.html"
@@ -519,11 +522,12 @@ def write_report(results_path: str | Path, out_dir: str | Path | None = None,
 
 
 def run_report(path: str | Path, out_dir: str | Path | None = None) -> int:
-    """CLI entry (``cosim report RESULT.h5 [--out DIR]``): write the report; returns the exit code.
+    """CLI entry (``cosim report RESULT.h5 [-d DIR]``): write the report; returns the exit code.
 
     0 when the report was written (also for a run that is NOT COMPLETE, which the page and the
-    printed line say); 2 if the file does not exist ("results file not found: PATH" on stderr),
-    1 if it cannot be read.
+    printed line say); 2 if the file does not exist ("results file not found: PATH" on stderr) or
+    is not a cosim results file (:func:`check_results_file`: another HDF5 file, such as a modal
+    file, or no HDF5 file at all; the path, the attribute and why on stderr), 1 if it cannot be read.
     """
     p = Path(path)
     try:
@@ -533,9 +537,93 @@ def run_report(path: str | Path, out_dir: str | Path | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
+    except ConfigError as exc:
+        print(f"cosim: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
-        log.error("cannot read %s: %s", p, exc)
         print(f"cosim: error: cannot read {p}: {exc}", file=sys.stderr)
         return 1
     print(f"report: {page}" + ("" if complete else "  (run NOT COMPLETE)"))
     return 0
+
+
+_OTHER_FORMATS = {"cosim-modes": "a cosim modal file (cosim modes -o)",
+                  "cosim-residual": "a cosim static-correction file",
+                  "cosim-residual-lowrank": "a cosim static-correction file",
+                  "cosim-residual-tiles": "a cosim static-correction file"}
+_WHAT = "cosim report reads the results file of cosim run or cosim traffic"
+_RESULTS_KINDS = ("cosim", "traffic")
+_ROOT_FORMAT_VERSION, _ROOT_COMPLETE, _ROOT_KIND = (L.ROOT.key(k) for k in ("format_version", "complete", "kind"))
+
+
+def _plain(v: Any) -> Any:
+    return v.decode(errors="replace") if isinstance(v, bytes) else v
+
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _is_hdf5(path: Path) -> bool:
+    """Whether ``path`` holds the HDF5 signature where the format puts its superblock: at byte 0, 512,
+    1024, 2048, ... (what ``H5Fis_accessible`` looks for)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        offset = 0
+        while offset + len(_HDF5_SIGNATURE) <= size:
+            fh.seek(offset)
+            if fh.read(len(_HDF5_SIGNATURE)) == _HDF5_SIGNATURE:
+                return True
+            offset = 512 if offset == 0 else 2 * offset
+    return False
+
+
+def check_results_file(path: str | Path) -> None:
+    """Refuse a file that is not a cosim results file (:mod:`cosim.io.layout`), before any output.
+
+    A results file is an HDF5 file whose root carries ``format_version`` and ``complete`` (written when
+    the file is opened, so a partial or killed run has them too; :data:`cosim.io.layout.ROOT`), no
+    ``format`` attribute (which the other cosim files carry: modal, static correction) and, when present,
+    ``kind`` ``"cosim"`` or ``"traffic"``.
+
+    Parameters
+    ----------
+    path
+        The file.
+
+    Raises
+    ------
+    FileNotFoundError
+        "results file not found: PATH".
+    ConfigError
+        Source the path, key the root attribute that tells (``(file)`` for a file that is not HDF5),
+        message "not a cosim results file" and what it is.
+    """
+    from cosim.io.reader import open_results_file
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"results file not found: {p}")
+    if not _is_hdf5(p):
+        raise ConfigError(p, "(file)", p.name, f"not a cosim results file: not an HDF5 file; {_WHAT}")
+    try:
+        h5, _killed = open_results_file(p)
+    except OSError:
+        return  # an HDF5 file that cannot be opened: the reader's error (exit 1) says why
+    try:
+        names = set(h5.attrs)  # the root attribute names (a results file's values are read below)
+        missing = [key for key in (_ROOT_FORMAT_VERSION, _ROOT_COMPLETE) if key not in names]
+        if "format" in names:  # another cosim file (modal, static correction) names its format
+            fmt = _plain(h5.attrs["format"])
+            what = _OTHER_FORMATS.get(str(fmt), "another kind of HDF5 file")
+            raise ConfigError(p, "format", str(fmt), f"not a cosim results file: {what}; {_WHAT}")
+        if missing:
+            raise ConfigError(p, missing[0], None, f"not a cosim results file: the root attribute {missing[0]} every "
+                              f"results file carries is missing; {_WHAT}")
+        kind = str(_plain(h5.attrs[_ROOT_KIND])) if _ROOT_KIND in names else "cosim"
+        if kind not in _RESULTS_KINDS:
+            what = ("the comparison of cosim compare-traffic (its figures and summary.csv are in its folder)"
+                    if kind == "compare-traffic" else "the results file of a run has kind "
+                    + " or ".join(repr(k) for k in _RESULTS_KINDS))
+            raise ConfigError(p, "kind", kind, f"not a cosim results file: {what}; {_WHAT}")
+    finally:
+        h5.close()
