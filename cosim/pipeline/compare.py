@@ -26,12 +26,11 @@ import numpy as np
 from scipy import stats as sps
 from tqdm import tqdm
 
-from cosim.scenario.model import Scenario
-from cosim.pipeline.setup import make_source, start_traffic, warmup_steps
-from cosim.scenario.model import road_path
-from cosim.traffic.base import TrafficFrame
-from cosim.response.traffic import class_length, class_mass
 from cosim.core.units import HOUR, KMH_PER_MS, PER_KM, G
+from cosim.pipeline.setup import make_source, start_traffic, warmup_steps
+from cosim.response.traffic import class_length, class_mass
+from cosim.scenario.model import Scenario, road_path
+from cosim.traffic.base import TrafficFrame
 from cosim.vehicles.library import CLASS_ORDER
 
 log = logging.getLogger(__name__)
@@ -39,15 +38,59 @@ log = logging.getLogger(__name__)
 SOURCES = ("sumo", "ca")
 
 
+def _number(part: str, what: str) -> float:
+    """``part`` of a density sweep as a finite number (``what`` names it in the error)."""
+    try:
+        v = float(part)
+    except ValueError:
+        raise ValueError(f"{what} {part.strip()!r} is not a number (a density sweep is START:STOP:STEP, "
+                         f"e.g. 5:60:5, or a list, e.g. 10,20,33)") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{what} {part.strip()!r} is not a finite number")
+    return v
+
+
 def parse_range(text: str) -> np.ndarray:
-    """``"5:60:5"`` -> 5, 10, ..., 60 (inclusive); ``"10,20,33"`` -> those values."""
+    """Densities of a sweep [veh/km/lane]: ``"5:60:5"`` -> 5, 10, ..., 60 (inclusive); ``"10,20,33"`` -> those.
+
+    Parameters
+    ----------
+    text
+        ``START:STOP:STEP`` with ``0 < START <= STOP`` and ``STEP > 0``, or comma-separated densities.
+
+    Returns
+    -------
+    numpy.ndarray
+        The densities, all > 0.
+
+    Raises
+    ------
+    ValueError
+        What is wrong with the text: not three numbers, STOP below START, STEP not positive, or a
+        density <= 0 (a ring needs at least one vehicle).
+    """
     if ":" in text:
-        parts = [float(p) for p in text.split(":")]
-        if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
-            raise ValueError(f"a density range is START:STOP:STEP with STEP > 0, got {text!r}")
-        a, b, st = parts
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise ValueError("a density range is START:STOP:STEP (three numbers, e.g. 5:60:5)")
+        a, b, st = (_number(p, w) for p, w in zip(parts, ("START", "STOP", "STEP")))
+        if b < a:
+            example = f" (e.g. {b:g}:{a:g}:{st:g})" if st > 0 else ""
+            raise ValueError(f"STOP {b:g} is below START {a:g}: a density range is START:STOP:STEP with "
+                             f"START <= STOP{example}")
+        if st <= 0:
+            raise ValueError(f"STEP {st:g} must be > 0 (a density range is START:STOP:STEP, e.g. 5:60:5)")
+        if a <= 0:
+            raise ValueError(f"START {a:g} must be > 0 veh/km/lane: a ring needs at least one vehicle")
         return np.round(np.arange(a, b + 0.5 * st, st), 9)
-    return np.array([float(p) for p in text.split(",") if p.strip()])
+    values = [_number(p, "density") for p in text.split(",") if p.strip()]
+    if not values:
+        raise ValueError("no density given (a density sweep is START:STOP:STEP, e.g. 5:60:5, or a list, "
+                         "e.g. 10,20,33)")
+    low = [v for v in values if v <= 0]
+    if low:
+        raise ValueError(f"density {low[0]:g} must be > 0 veh/km/lane: a ring needs at least one vehicle")
+    return np.array(values)
 
 
 @dataclass
@@ -99,9 +142,9 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
     masses = np.array([class_mass(c) for c in classes])
     heavy = classes.index("heavy_truck") if "heavy_truck" in classes else -1
     step = s2.traffic.step
-    every = max(1, int(round(1.0 / step)))
+    every = max(1, round(1.0 / step))
     n_warm = warmup_steps(s2)
-    n_rec = int(round(duration / step))
+    n_rec = round(duration / step)
     speeds: dict[str, list[np.ndarray]] = {c: [] for c in classes}
     gaps, heads, times, onb, hvb, wgt, lane_sd = [], [], [], [], [], [], []
     lane_count = np.zeros(path.lanes)
