@@ -1,16 +1,17 @@
 """Loading scenario files: TOML text, --set overrides, validation across tables."""
 
 from __future__ import annotations
+
 import dataclasses
 import tomllib
 from pathlib import Path
 from typing import Any
+
 from cosim.core.errors import ConfigError
+from cosim.core.schema import build
 from cosim.core.units import PER_KM
 from cosim.scenario.model import Scenario
-from cosim.core.schema import build
 from cosim.vehicles import library
-
 
 _SECTIONS = ("run", "bridge", "road", "traffic", "output", "fatigue", "format_version")
 
@@ -55,6 +56,11 @@ def scenario_from_dict(
     for key, value in data.items():
         if key not in _SECTIONS:
             raise ConfigError(source, key, value, f"unknown table; allowed: {', '.join(_SECTIONS)}")
+    traffic = data.get("traffic")
+    if isinstance(traffic, dict) and isinstance(traffic.get("site"), dict):
+        from cosim.scenario.site import site_config
+
+        site_config(traffic["site"], source)  # the error of the bad key, not "traffic.site: expected table or str"
     scenario: Scenario = build(Scenario, data, source)
     scenario = dataclasses.replace(scenario, source=str(source) if source else None, overrides=tuple(overrides))
     _cross_checks(scenario)

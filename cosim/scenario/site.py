@@ -10,10 +10,13 @@ per process for the same files; :func:`check` is what scenario loading runs, so 
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from cosim.core.errors import ConfigError
 from cosim.core.schema import build
@@ -55,6 +58,39 @@ class Site:
         return f"traffic.site.{name}" if self.inline else name
 
 
+class _Literal(str):
+    """A value shown as the user wrote it in TOML (no quotes in the error message), e.g. ``07:30:00``."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
+def site_config(table: Mapping[str, Any], source: str | Path | None, prefix: str = "traffic.site") -> SiteConfig:
+    """Build the site keys of a ``[traffic.site]`` table (``prefix`` ``"traffic.site"``) or of a site file
+    (``prefix`` ``""``), with the error of the key that is wrong.
+
+    Scenario loading runs this on an inline table before the scenario is built: ``traffic.site`` is a table
+    or a file name, and the scenario's own conversion would only say that the whole table is neither.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``source``, the key and the value: an unquoted time (TOML reads ``start = 07:30:00`` as a
+        time, which cosim does not take: ``start = "07:30:00"``), an unknown key or a bad value.
+    """
+    dot = f"{prefix}." if prefix else ""
+    value = table.get("start")
+    if isinstance(value, (_dt.time, _dt.datetime, _dt.date)):
+        text = value.isoformat() if not isinstance(value, _dt.datetime) else value.isoformat(sep=" ")
+        example = (value.isoformat() if isinstance(value, _dt.time) else
+                   value.time().isoformat() if isinstance(value, _dt.datetime) else "07:30:00")
+        raise ConfigError(source, f"{dot}start", _Literal(text),
+                          f'write the time as a quoted string, e.g. "{example}"')
+    return build(SiteConfig, table, source, prefix=prefix)
+
+
 def site_of(scenario: Scenario) -> Site:
     """The resolved site configuration of a ``source = "site"`` scenario.
 
@@ -77,7 +113,7 @@ def site_of(scenario: Scenario) -> Site:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(path), "(file)", None, f"not valid TOML: {exc}") from None
-    cfg = build(SiteConfig, data, str(path))
+    cfg = site_config(data, str(path), prefix="")
     return Site(cfg, str(path), path.parent, False)
 
 

@@ -179,7 +179,8 @@ def summary(table: np.ndarray) -> dict[str, float]:
     """The headline numbers of a fit table: GEH share, total flow difference, worst relative speed-mean
     difference (of every lane and class, and of those with at least :data:`MIN_SPEED_SAMPLE` simulated
     vehicles: a mean of three vehicles is 5 % off by chance), gross-weight KS D and its sample sizes, largest
-    lane-share difference (NaN when absent)."""
+    lane-share difference (NaN when absent; ``lane_share_max`` is also NaN when no class has both counted and
+    simulated vehicles, e.g. a short night-time run with no vehicle at the bridge: no share to compare)."""
     def rows(name: str) -> np.ndarray:
         return table[table["metric"] == name.encode()]
 
@@ -202,6 +203,7 @@ def summary(table: np.ndarray) -> dict[str, float]:
         out["gross_weight_ks"] = float(r["statistic"][0])
         out["n_heavy_sim"], out["n_heavy_site"] = float(r["n_sim"][0]), float(r["n_site"][0])
     r = rows("lane_share")
-    if len(r):
-        out["lane_share_max"] = float(np.nanmax(np.abs(r["statistic"])))
+    diff = np.abs(r["statistic"][np.isfinite(r["statistic"])]) if len(r) else np.zeros(0)
+    if diff.size:  # none finite when no class was both counted and simulated (a night-time run): stays NaN
+        out["lane_share_max"] = float(diff.max())
     return out
