@@ -23,7 +23,9 @@
 
 Every run's scenario is built and validated here, before any run starts; a bad axis, value or
 combination raises :class:`~cosim.core.errors.ConfigError` naming the study file, the axis and
-the value.  A run is identified by the SHA-256 of its effective scenario
+the value.  A ``tabulate`` given in the file is checked against the runs too (:func:`check_tabulate`): a
+node or element the deck mesh lacks, or a vehicle class no run has, would only give an empty column.
+A run is identified by the SHA-256 of its effective scenario
 (:meth:`~cosim.scenario.model.Scenario.to_toml`): its results file is ``runs/<key>.h5`` in the
 study folder, so a rerun finds the runs already done whatever their order in the file.
 
@@ -40,6 +42,7 @@ import copy
 import hashlib
 import itertools
 import json
+import logging
 import re
 import tomllib
 from dataclasses import dataclass
@@ -52,6 +55,8 @@ from cosim.core.errors import ConfigError
 from cosim.core.schema import build, opt
 from cosim.scenario.loading import apply_overrides, scenario_from_dict
 from cosim.scenario.model import Scenario
+
+log = logging.getLogger(__name__)
 
 STUDY_FORMAT_VERSION = 1
 
@@ -68,7 +73,7 @@ SCALAR_RESULTS: dict[str, str] = {
     "max_damage_per_hour_passage": "1/h", "min_life_years": "years", "vehicles_entered": "-",
     "vehicles_left": "-", "traffic.measured_mean_speed": "m/s", "traffic.measured_density": "veh/km/lane",
     "traffic.measured_flow": "veh/h/lane", "tyre_force_min": "N", "liftoffs": "-", "air_fraction": "-",
-    "road.iri_left": "m/km", "road.iri_right": "m/km",
+    "road.iri_left": "m/km", "road.iri_right": "m/km", "road.iri_implied": "m/km",
 }
 _NODE = re.compile(r"^node\.(\d+)\.(vertical|lateral|torsional)$")
 _ELEMENT = re.compile(r"^element\.(\d+)\.(top|bottom)\.(sigma_xx|sigma_yy|tau_xy)$")
@@ -110,7 +115,8 @@ class StudyConfig:
             except KeyError:
                 out.append(("tabulate", name, "unknown result; known: " + ", ".join(SCALAR_RESULTS)
                             + ", node.ID.(vertical|lateral|torsional), "
-                              "element.ID.(top|bottom).(sigma_xx|sigma_yy|tau_xy)"))
+                              "element.ID.(top|bottom).(sigma_xx|sigma_yy|tau_xy), dlc.CLASS, peak_factor.CLASS "
+                              "(CLASS a vehicle class of the runs, e.g. heavy_truck)"))
         return out
 
 
@@ -404,8 +410,100 @@ def loads_study(text: str, path: str | Path, overrides: tuple[str, ...] | list[s
                                   f"runs {other.index} ({other.label}) and {run.index} are the same scenario")
             seen[run.key] = run
             runs.append(run)
+    if "tabulate" in data.get("study", {}):  # the defaults name the prototype's nodes: any bridge may leave them empty
+        check_tabulate(cfg.tabulate, [r.scenario for r in runs], src)
     out = Path(output) if output is not None else Path(cfg.output or f"results/{cfg.name or path.stem}")
     return Study(path, text, cfg, base_src, tuple(axes), tuple(runs), out, tuple(overrides))
+
+
+def _mesh_key(sc: Scenario) -> str:
+    """What the deck mesh of a run depends on (runs with the same key share the mesh)."""
+    b = sc.bridge
+    if b.model == "modal-file":
+        p = Path(b.path)
+        return f"modal-file {(p if p.is_absolute() else sc.base_dir / p).resolve()}"
+    from cosim.pipeline.bridge import model_inputs
+
+    inputs = {k: v for k, v in model_inputs(b).items() if k not in ("cache_version", "n_modes", "max_frequency")}
+    return json.dumps(inputs, sort_keys=True, default=str)
+
+
+def _vehicle_classes(sc: Scenario) -> list[str]:
+    """The vehicle classes of a run's wheel-load summary (``/wheel_loads/classes``): the library classes, the
+    models of listed vehicles and, for site traffic, the models of the site's WIM records."""
+    from cosim.pipeline.lockstep import wheel_load_classes
+
+    names = list(wheel_load_classes(sc)[0])
+    if sc.traffic.source == "site":
+        from cosim.scenario.site import load
+
+        fleet = load(sc).fleet
+        names += [m.name for m in (fleet.models if fleet is not None else ())]
+    return names
+
+
+def check_tabulate(names: tuple[str, ...] | list[str], scenarios: list[Scenario], source: str | Path) -> None:
+    """Refuse a tabulated result no run can have (its column in ``study.csv`` would be empty).
+
+    Parameters
+    ----------
+    names
+        The tabulated result names (already of a known form, :func:`result_unit`).
+    scenarios
+        The scenarios of the study's runs.
+    source
+        The study file, for the error.
+
+    Raises
+    ------
+    ConfigError
+        ``study.tabulate`` and the name: ``node.ID.*`` / ``element.ID.*.*`` with an id that the deck mesh of
+        no run has (the mesh is assembled, or read from the modal file, once per distinct bridge; no mode is
+        solved), or ``dlc.CLASS`` / ``peak_factor.CLASS`` with a class that no run's wheel-load summary has.
+    """
+    nodes = [(n, int(m.group(1))) for n in names if (m := _NODE.match(n))]
+    elements = [(n, int(m.group(1))) for n in names if (m := _ELEMENT.match(n))]
+    classes = [(n, m.group(2)) for n in names if (m := _WHEELS.match(n))]
+    if nodes or elements:
+        from cosim.pipeline.setup import deck_mesh
+
+        meshes: dict[str, Any] = {}
+        for sc in scenarios:
+            key = _mesh_key(sc)
+            if key in meshes:
+                continue
+            try:
+                meshes[key] = deck_mesh(sc)
+            except ConfigError:
+                raise
+            except (OSError, ValueError, KeyError) as exc:  # an unreadable modal file: its runs will say so
+                log.warning("cannot check the tabulated node and element ids against the bridge of %s: %s",
+                            sc.source, exc)
+                meshes[key] = None
+        if any(m is None for m in meshes.values()):
+            nodes, elements = [], []
+        for found, what, attr in ((nodes, "node", "node_ids"), (elements, "element", "element_ids")):
+            ids = [np.asarray(getattr(m, attr)).astype(np.int64) for m in meshes.values()]
+            known = set(np.concatenate(ids).tolist()) if ids else set()
+            for name, i in found:
+                if i not in known:
+                    span = f"{min(known)} .. {max(known)}" if known else "none"
+                    raise ConfigError(source, "study.tabulate", name,
+                                      f"no deck {what} {i} in the bridge of the runs ({what} ids {span})")
+    if classes:
+        known_classes: list[str] = []
+        seen: set[str] = set()
+        for sc in scenarios:
+            key = repr((sc.traffic.vehicles, sc.traffic.source, sc.traffic.site, str(sc.base_dir)))
+            if key in seen:
+                continue
+            seen.add(key)
+            known_classes += [c for c in _vehicle_classes(sc) if c not in known_classes]
+        for name, cls in classes:
+            if cls not in known_classes:
+                raise ConfigError(source, "study.tabulate", name,
+                                  f"no vehicle class {cls!r} in the runs' wheel loads; known: "
+                                  + ", ".join(known_classes))
 
 
 def load_study(path: str | Path, overrides: tuple[str, ...] | list[str] = (),
@@ -456,6 +554,7 @@ __all__ = [
     "Study",
     "StudyConfig",
     "StudyRun",
+    "check_tabulate",
     "load_study",
     "loads_study",
     "manifest",
