@@ -148,3 +148,25 @@ def test_an_implausible_measured_profile_is_reported(tmp_path, caplog) -> None:
     with caplog.at_level(logging.WARNING):
         main(["-q", "run", str(toml), "-o", str(tmp_path / "m.h5"), *SHORT, "--no-figures", "--no-report"])
     assert any("mm_as_m.csv" in r.getMessage() and "in metres" in r.getMessage() for r in caplog.records)
+
+
+def test_scenario_checks_at_load(tmp_path, capsys, caplog) -> None:
+    """A folder given as the scenario, a ring density that places no vehicle (and one that rounds far from
+    what was asked), a listed vehicle placed beyond the end of the road: named at load, before any work."""
+    import logging
+
+    assert main(["validate", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    assert main(["validate", str(PROTO), "--set", "traffic.density=0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "traffic.density = 0.5" in err and "round to none" in err
+    with caplog.at_level(logging.WARNING):
+        assert main(["validate", str(PROTO), "--set", "traffic.density=1.0"]) == 0
+    assert any("places 1 vehicle" in r.getMessage() for r in caplog.records)
+    listed = tmp_path / "listed.toml"
+    listed.write_text(PROTO.read_text().replace('source = "sumo"', 'source = "listed"').replace(
+        "boundary = \"periodic\"", "boundary = \"open\"")
+        + '\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nlane = 0\nspeed = 20.0\nposition = 500.0\n')
+    assert main(["validate", str(listed)]) == 2
+    err = capsys.readouterr().err
+    assert "traffic.vehicles[0].position = 500.0" in err and "end of the road" in err

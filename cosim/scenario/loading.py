@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,8 @@ from cosim.core.schema import build
 from cosim.core.units import PER_KM
 from cosim.scenario.model import Scenario
 from cosim.vehicles import library
+
+log = logging.getLogger(__name__)
 
 _SECTIONS = ("run", "bridge", "road", "traffic", "output", "fatigue", "format_version")
 
@@ -106,6 +109,10 @@ def _cross_checks(sc: Scenario) -> None:
             raise ConfigError(src, f"traffic.vehicles[{i}].position", v.position,
                               f"the front axle must start on the road: position >= -road.approach_length "
                               f"= {-sc.road.approach_length:g} m")
+        end = sc.bridge.length + sc.road.exit
+        if v.position > end:
+            raise ConfigError(src, f"traffic.vehicles[{i}].position", v.position,
+                              f"beyond the end of the road: position <= bridge length + road.exit = {end:g} m")
 
 
 def _check_density(sc: Scenario) -> None:
@@ -114,6 +121,15 @@ def _check_density(sc: Scenario) -> None:
     ring = sc.path_length
     assert t.density is not None
     n_lane = t.density * PER_KM * ring
+    total = round(n_lane * t.lanes)  # the vehicles placed (SUMO and the CA alike)
+    if total == 0:
+        raise ConfigError(sc.source, "traffic.density", t.density,
+                          f"{n_lane * t.lanes:.2f} vehicles on the {ring:.1f} m ring of {t.lanes} lanes round to none: "
+                          f"one vehicle needs at least {0.5 / (PER_KM * ring * t.lanes):.2f} veh/km/lane")
+    got = total / (PER_KM * ring * t.lanes)
+    if abs(got - t.density) > 0.1 * t.density:
+        log.warning("traffic.density = %g veh/km/lane places %d vehicle%s on the %.1f m ring of %d lanes: %.3g "
+                    "veh/km/lane", t.density, total, "" if total == 1 else "s", ring, t.lanes, got)
     if sc.traffic.source == "ca":
         cells = round(ring / t.ca.cell_length)
         mean_cells = sum(share * t.ca.types[c].cells for c, share in t.composition.items() if share > 0)
@@ -180,5 +196,7 @@ def load_scenario(path: str | Path, overrides: tuple[str, ...] | list[str] = ())
     path = Path(path)
     if not path.exists():
         raise ConfigError(path, "(file)", str(path), "scenario file not found")
+    if path.is_dir():
+        raise ConfigError(path, "(file)", str(path), "is a folder; give a scenario file (NAME.toml)")
     text = path.read_text(encoding="utf-8")
     return loads_scenario(text, path, overrides)
