@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from cosim.scenario.model import Scenario
 from cosim.scenario.loading import load_scenario, loads_scenario
 from cosim.core.errors import ConfigError
+from cosim.core.schema import build, opt
 
 from conftest import ROOT, scenario_text
 
@@ -119,3 +122,24 @@ def test_density_check_uses_vehicle_lengths() -> None:
     loads_scenario(ok, "ok.toml")
     err = _err(scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "60.0"}))
     assert err.key == "traffic.density" and "60.0" in str(err)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Inner:
+    rate: float = opt(1.0, "a rate", min=0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Outer:
+    inner: _Inner | str | None = opt(None, "a table or a file name")
+
+
+def test_a_table_in_a_union_gives_its_own_error() -> None:
+    """``Inner | str | None`` given a table with a bad key: the error names that key, not 'expected table or str'."""
+    assert build(_Outer, {"inner": "file.toml"}, "x.toml").inner == "file.toml"
+    assert build(_Outer, {"inner": {"rate": 2.0}}, "x.toml").inner == _Inner(2.0)
+    with pytest.raises(ConfigError) as err:
+        build(_Outer, {"inner": {"rate": -1.0}}, "x.toml")
+    assert err.value.key == "inner.rate" and "-1.0" in str(err.value)
+    with pytest.raises(ConfigError, match="expected"):
+        build(_Outer, {"inner": 3}, "x.toml")

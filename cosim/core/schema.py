@@ -96,13 +96,18 @@ def _convert(tp: Any, value: Any, key: str, source: Any) -> Any:
     if origin in (Union, types.UnionType):
         args = typing.get_args(tp)
         # Strings first match str, numbers match float/int, tables match dataclasses.
+        table_error = None
         for arg in args:
             if arg is type(None):
                 continue
             try:
                 return _convert(arg, value, key, source)
-            except ConfigError:
+            except ConfigError as exc:
+                if isinstance(value, dict) and dataclasses.is_dataclass(arg) and table_error is None:
+                    table_error = exc  # a table for a table type: its own error names the key that is wrong
                 continue
+        if table_error is not None:
+            raise table_error
         raise ConfigError(source, key, value, f"expected {_type_name(tp)}")
     if origin is tuple:
         if not isinstance(value, (list, tuple)):

@@ -228,7 +228,8 @@ ROOT = Group("/", "Provenance and status of the run.", kinds=BOTH, attrs=(
     Attr("complete", "bool", doc="true only for a run that finished cleanly; a file renamed from "
                                  "NAME.partial.h5 after the last write"),
     Attr("error", "str", doc="error of a failed run (type: message)", when="complete = false"),
-    Attr("wall_time_s", "float", "s", "wall-clock time from opening the file to closing it"),
+    Attr("wall_time_s", "float", "s", "wall-clock time from opening the file to closing it (a resumed run: of the "
+         "resuming process)"),
     Attr("kind", "str", doc='"cosim" (coupled run) or "traffic" (traffic-only run)'),
     Attr("name", "str", doc="run.name"),
     Attr("seed", "int", doc="run.seed (every random stream derives from it)"),
@@ -245,7 +246,9 @@ ROOT = Group("/", "Provenance and status of the run.", kinds=BOTH, attrs=(
          when='kind = "cosim"'),
     Attr("roughness_label", "str", doc='how phi(n0) was given: a class ("good", ...), a number, an IRI or an age; '
                                        '"none" for a smooth road', when='kind = "cosim"'),
-    Attr("realtime_factor", "float", "-", "simulated time / wall time of the run", when='kind = "cosim", complete'),
+    Attr("realtime_factor", "float", "-", "simulated time / wall time of the run, from the start of `cosim run` "
+         "(set-up included) to the end of the loop (a resumed run: the simulated time after the checkpoint over the "
+         "resuming process's wall time, its SUMO replay included)", when='kind = "cosim", complete'),
     Attr("us_per_step_traffic", "float", "us", "wall time per structural step: traffic source",
          when='kind = "cosim", complete'),
     Attr("us_per_step_contact", "float", "us", "wall time per structural step: vehicle kinematics",
