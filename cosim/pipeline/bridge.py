@@ -106,10 +106,15 @@ def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> M
 
             raise ConfigError(None, "bridge.path", cfg.path, f"file not found ({p})")
         mm = read_modal_file(p, cfg.path)
+        available = mm.n_modes
         if cfg.max_frequency is not None:
+            _no_modes_below(mm, cfg.max_frequency)
             mm = mm.select(mm.frequencies <= cfg.max_frequency)
         elif cfg.n_modes is not None and cfg.n_modes < mm.n_modes:
             mm = mm.select(np.arange(cfg.n_modes))
+        elif cfg.n_modes is not None and cfg.n_modes > available:
+            log.warning("bridge.n_modes = %d: the modal file %s holds %d modes; all %d are used", cfg.n_modes,
+                        cfg.path, available, available)
     else:
         path = cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.h5"
         mm = None
@@ -131,8 +136,22 @@ def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> M
                     write_modal(mm, path)
                 except OSError as exc:
                     log.warning("could not write the mode cache %s: %s", path, exc)
+    if cfg.max_frequency is not None:
+        _no_modes_below(mm, cfg.max_frequency)
+    elif cfg.n_modes is not None and mm.n_modes < cfg.n_modes and cfg.model != "modal-file":
+        log.warning("bridge.n_modes = %d: the %s model has %d modes (its degrees of freedom); all are used",
+                    cfg.n_modes, cfg.model, mm.n_modes)
     zeta = damping_ratios(mm.omega, cfg.damping, cfg.damping_ratio, cfg.rayleigh_frequencies)
     return mm.with_damping(zeta)
+
+
+def _no_modes_below(mm: ModalModel, fmax: float) -> None:
+    """ConfigError when no mode of ``mm`` lies at or below ``bridge.max_frequency = fmax`` [Hz]."""
+    if not np.any(np.asarray(mm.frequencies) <= fmax):
+        from cosim.core.errors import ConfigError
+
+        lowest = f" (the lowest is {float(np.min(mm.frequencies)):.4g} Hz)" if mm.n_modes else ""
+        raise ConfigError(None, "bridge.max_frequency", fmax, f"no mode at or below {fmax:g} Hz{lowest}")
 
 
 # ----------------------------------------------------------------------------------------------

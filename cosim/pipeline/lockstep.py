@@ -472,7 +472,7 @@ def _check_divergence(integ: CoupledIntegrator, res, k: int, kb: int, dt: float,
         raise DivergenceError(f"non-finite bridge response at step {kk}, t = {kk * dt:.6f} s")
     bound.update(integ)
     e = integ.bridge_energy()
-    if e > DIVERGENCE_FACTOR * bound.bound:
+    if bound.bound > 0.0 and e > DIVERGENCE_FACTOR * bound.bound:  # (0: modes with no vertical motion bound nothing)
         raise DivergenceError(
             f"bridge energy {e:.4g} J at step {kb}, t = {kb * dt:.4f} s is {e / bound.bound:.3g} times the static "
             f"strain energy bound of the vehicles present ({bound.bound:.4g} J for {bound.w_max / 1e3:.1f} kN)")

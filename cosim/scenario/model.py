@@ -66,7 +66,8 @@ class BridgeConfig:
                                                     min=0.0, min_open=True)
     supports: tuple[str, ...] = opt(factory=tuple, doc='beam: "pinned" or "fixed" at each support line (default all pinned)',
                                     choices=("pinned", "fixed"))
-    elements_per_span: int = opt(20, "beam: frame elements per span", min=1, max=2000)
+    elements_per_span: int = opt(20, "beam: frame elements per span (2 or more: with one, every node is a support)",
+                                 min=2, max=2000)
     section_modulus: float | None = opt(None, "beam: section modulus for deck stress (none: stress zero)", unit="m^3",
                                         min=0.0, min_open=True)
     cache: bool = opt(True, "cache solved modes (env COSIM_CACHE_DIR or ~/.cache/cosim/modes)")
