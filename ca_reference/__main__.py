@@ -132,8 +132,12 @@ def main(argv: list[str] | None = None) -> int:
         else:
             types, shares = (VehicleType("vehicle", args.length_cells, args.vmax, args.p),), None
         params = CAParams(cells=args.cells, lanes=args.lanes, types=types, p_change=args.p_change)
-        if args.warmup < 0 or args.steps < 1:
-            raise CAError("command line", "--steps", args.steps, "need --warmup >= 0 and --steps >= 1")
+        if args.warmup < 0:
+            raise CAError("command line", "--warmup", args.warmup, "need --warmup >= 0")
+        if args.steps < 1:
+            raise CAError("command line", "--steps", args.steps, "need --steps >= 1")
+        if args.seed < 0:
+            raise CAError("command line", "--seed", args.seed, "need a seed >= 0")
         res = fundamental_diagram(params, args.densities, args.warmup, args.steps, args.seed, shares, args.check)
     except CAError as exc:
         print(f"error: {exc}", file=sys.stderr)
