@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _interrupted(exc: KeyboardInterrupt) -> int:
     """Report an interrupt; the exit code of the signal (130 for Ctrl-C, 143 for SIGTERM)."""
-    print(f"cosim: interrupted ({exc or 'SIGINT'}); partial results (if any) were kept, marked incomplete",
+    print(f"cosim: interrupted ({str(exc) or 'SIGINT'}); partial results (if any) were kept, marked incomplete",
           file=sys.stderr)
     return exc.exit_code if isinstance(exc, Interrupted) else 130
 

@@ -179,11 +179,17 @@ def finish_run(run: CoupledRun, timers: np.ndarray, t_wall: float) -> dict[str, 
 
 def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
-    time (every deck output is then the static state, and the fatigue is zero)."""
+    time (every deck output is then the static state, and the fatigue is zero); a static correction asked
+    for on a modal-file bridge, which cannot have one (its outputs are modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
                    "outputs are the unloaded bridge (check run.warmup, traffic.vehicles enter/position, the flow)")
+    b = run.scenario.bridge
+    if b.model == "modal-file" and b.static_correction:
+        out.append("bridge.static_correction: a modal-file bridge has no stiffness matrix, so the deck stresses and "
+                   "displacements are modal only: the local slab bending under the wheels is missing (on the "
+                   "prototype about 13 times less bottom stress; docs/local_stress.md)")
     return out
 
 

@@ -421,8 +421,8 @@ def results_path(scenario: Scenario, output: Path | str | None, overwrite: bool,
     if part.exists():
         ck = checkpoint_path(out)
         how = (f"--resume continues it from its checkpoint {ck.name}; " if ck.exists() else "")
-        raise OutputExistsError(f"{part} holds the results of an interrupted run of {out.name}: {how}pass "
-                                f"--overwrite to start again and replace it")
+        raise OutputExistsError(f"{part} holds the results of an earlier run of {out.name} that did not finish: "
+                                f"{how}pass --overwrite to start again and replace it")
     for c in companions:
         if c.is_file() or (c.is_dir() and any(c.iterdir())):
             raise OutputExistsError(f"{c} exists (an earlier run's {'figures' if c.is_dir() else 'report'}); "
