@@ -574,7 +574,9 @@ def _lookup(pos: dict[int, int], ids: Any, what: str) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(ids)).astype(np.int64)
     bad = [int(i) for i in arr.ravel() if int(i) not in pos]
     if bad:
-        raise KeyError(f"unknown {what} ids: {bad[:10]}")
+        known = sorted(pos)
+        listed = ", ".join(str(k) for k in known[:20]) + (", ..." if len(known) > 20 else "")
+        raise KeyError(f"unknown {what} ids: {bad[:10]} (this file has {len(known)}: {listed or 'none'})")
     return np.array([pos[int(i)] for i in arr.ravel()], dtype=np.int64).reshape(arr.shape)
 
 

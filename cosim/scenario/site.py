@@ -238,9 +238,12 @@ def check(scenario: Scenario) -> SiteData:
 
 
 def _hms(t: float) -> str:
+    """``hh:mm:ss.ss`` of a time of day [s]; a time before midnight (a warm-up that starts the day before)
+    as ``-hh:mm:ss.ss``."""
     t = float(t)
     if not math.isfinite(t):
         return str(t)
-    h, r = divmod(t, 3600.0)
+    sign = "-" if t < 0 else ""
+    h, r = divmod(abs(t), 3600.0)
     m, s = divmod(r, 60.0)
-    return f"{int(h):02d}:{int(m):02d}:{s:05.2f}"
+    return f"{sign}{int(h):02d}:{int(m):02d}:{s:05.2f}"
