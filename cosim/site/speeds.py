@@ -95,6 +95,11 @@ def normal_from_percentiles(p: Sequence[float], v: Sequence[float]) -> tuple[flo
     return float(mean), float(max(sd, 0.0))
 
 
+MAX_MEAN_SPEED: float = 55.0
+"""Mean spot speed [m/s] (198 km/h) above which a speeds file is taken to be in the wrong unit (km/h read as
+m/s turns 80 km/h into 288 km/h)."""
+
+
 def read_spot_speeds(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAULT_CLASS_MAP) -> SpotSpeeds:
     """Read a spot-speed CSV file.
 
@@ -132,6 +137,11 @@ def read_spot_speeds(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAU
         out.append(SpeedEntry(lane, label, mc, mean, sd, n, row.line))
     if not out:
         raise ConfigError(src, "lines", 0, "the file has no data lines")
+    fast = max(out, key=lambda e: e.mean)
+    if fast.mean > MAX_MEAN_SPEED:
+        raise ConfigError(f"{src} line {fast.line}", "mean", fast.mean,
+                          f"a mean spot speed of {fast.mean:.4g} m/s ({3.6 * fast.mean:.0f} km/h) is no road traffic's: "
+                          "are the speeds in km/h? Say so with a '# units: speed=km/h' line or mean[km/h]")
     return SpotSpeeds(src, n_lanes, tuple(out))
 
 

@@ -172,10 +172,21 @@ def check_record(rec: WimRecord, n_lanes: int, columns: dict[str, str] | None = 
     return rec
 
 
+MIN_MEDIAN_GROSS: float = 5.0e3
+"""Median gross weight [N] below which a WIM file's weights are taken to be in the wrong unit (a loaded truck
+weighs 100-400 kN; kilonewtons read as newtons give a few hundred)."""
+
+
 def finish(source: str, n_lanes: int, records: Sequence[WimRecord]) -> WimData:
-    """Wrap the checked records of a file; an empty file is an error."""
+    """Wrap the checked records of a file; an empty file, or one whose weights cannot be in newtons, is an error."""
     if not records:
         raise ConfigError(source, "records", 0, "the WIM file has no records")
+    weights = sorted(r.gross_weight for r in records)
+    median = 0.5 * (weights[(len(weights) - 1) // 2] + weights[len(weights) // 2])
+    if median < MIN_MEDIAN_GROSS:
+        raise ConfigError(source, "gross_weight", median,
+                          f"the median gross weight is {median:.4g} N, not a road vehicle's (trucks weigh 100-400 kN): "
+                          "are the weights in kN? Say so with a '# units: weight=kN' line or gross_weight[kN]")
     return WimData(source, n_lanes, tuple(records))
 
 
