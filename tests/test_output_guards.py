@@ -170,3 +170,71 @@ def test_scenario_checks_at_load(tmp_path, capsys, caplog) -> None:
     assert main(["validate", str(listed)]) == 2
     err = capsys.readouterr().err
     assert "traffic.vehicles[0].position = 500.0" in err and "end of the road" in err
+
+
+BEAM = ROOT / "scenarios" / "verification" / "moving_force_beam.toml"
+
+
+def test_no_mode_below_max_frequency_is_bad_input(tmp_path, capsys) -> None:
+    """A max_frequency below the bridge's first mode (the beam's is 4.1 Hz) is named, not a reshape traceback."""
+    args = ["-q", "run", str(BEAM), "-o", str(tmp_path / "b.h5"), "--set", "bridge.max_frequency=1.0",
+            "--set", "bridge.cache=false", "--no-figures", "--no-report"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "bridge.max_frequency = 1.0" in err and "no mode at or below 1 Hz" in err and str(BEAM) in err
+
+
+def test_a_beam_needs_two_elements_a_span(capsys) -> None:
+    assert main(["validate", str(BEAM), "--set", "bridge.elements_per_span=1"]) == 2
+    assert "bridge.elements_per_span" in capsys.readouterr().err
+
+
+def test_ca_reference_refuses_a_negative_seed(capsys) -> None:
+    from ca_reference.__main__ import main as ca_main
+
+    rc = ca_main(["fd", "--densities", "0.1", "--seed", "-1", "--steps", "10", "--warmup", "0"])
+    assert rc == 2 and "--seed" in capsys.readouterr().err
+    rc = ca_main(["fd", "--densities", "0.1", "--warmup", "-5", "--steps", "10"])
+    assert rc == 2 and "--warmup = -5" in capsys.readouterr().err
+
+
+def test_a_modal_file_bridge_says_its_outputs_are_modal_only(tmp_path) -> None:
+    """The static correction cannot be had without a stiffness matrix: the finished file's warnings say so."""
+    import h5py
+
+    modes = tmp_path / "beam_modes.h5"
+    assert main(["-q", "modes", str(BEAM), "-o", str(modes)]) == 0
+    out = tmp_path / "mf.h5"
+    assert main(["-q", "run", str(BEAM), "-o", str(out), "--set", "bridge.model=modal-file",
+                 "--set", f'bridge.path="{modes.as_posix()}"', "--no-figures", "--no-report"]) == 0
+    with h5py.File(out) as f:
+        assert "modal only" in str(f.attrs["warnings"])
+
+
+def test_time_of_day_before_midnight_and_unknown_history_ids() -> None:
+    from cosim.io.reader import _lookup
+    from cosim.scenario.site import _hms
+
+    assert _hms(-20.0) == "-00:00:20.00" and _hms(27000.0) == "07:30:00.00"
+    with pytest.raises(KeyError, match=r"unknown history node ids: \[1\] \(this file has 2: 1077, 1102\)"):
+        _lookup({1077: 0, 1102: 1}, [1], "history node")
+
+
+@pytest.mark.parametrize("name, edit, key", [
+    ("wim.csv", ("weight=kN ", ""), "gross_weight"),  # kN read as N: 35 kg trucks
+    ("speeds.csv", ("# units: speed=km/h\n", ""), "mean"),  # km/h read as m/s: cars at 272 km/h
+])
+def test_site_data_in_the_wrong_unit_is_refused(tmp_path, capsys, name: str, edit, key: str) -> None:
+    import shutil
+
+    site = tmp_path / "site"
+    shutil.copytree(ROOT / "scenarios" / "site", site)
+    f = site / name
+    text = f.read_text()
+    assert edit[0] in text
+    f.write_text(text.replace(edit[0], edit[1]))
+    toml = tmp_path / "site.toml"
+    toml.write_text((ROOT / "scenarios" / "site.toml").read_text().replace('"site/', f'"{site.as_posix()}/'))
+    assert main(["validate", str(toml)]) == 2
+    err = capsys.readouterr().err
+    assert name in err and key in err and ("kN" in err or "km/h" in err)
