@@ -290,6 +290,8 @@ def test_ci_study_completes_on_two_workers_with_its_failing_run(ci_study) -> Non
     csv = (out.folder / "study.csv").read_text().splitlines()
     assert len(csv) == 5 and ",failed,TrafficError" in csv[3]
     assert {f.name for f in out.figures} == {"emtl_by_road.png", "damage_by_road.png", "extremes_by_road.png"}
+    page = next(out.folder.glob("*_study.html")).read_text()  # the study's report, as the README says
+    assert "emtl_by_road.png" in page or "data:image/png" in page
     # worse road, larger response (very good < good < poor; average failed)
     e = [-r["extreme_emtl"] for r in out.rows if r["status"] == "complete"]
     assert e == sorted(e)

@@ -223,7 +223,7 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
         Dask retries of a task that raised an exception other than the run's own
         (:class:`~cosim.core.errors.CosimError`).
     figures
-        Write the study figures.
+        Write the study figures and the study's HTML report (``NAME_study.html``).
 
     Returns
     -------
@@ -280,8 +280,10 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
         files: list[Path] = []
         if figures:
             from cosim.study.figures import study_figures
+            from cosim.study.report import write_study_report
 
             files = study_figures(man, ordered, folder / "figures")
+            write_study_report(folder)  # NAME_study.html beside the tables (cosim report STUDY_DIR rewrites it)
     failed = sum(1 for r in ordered if r["status"] != "complete")
     return StudyOutcome(folder, ordered, len(todo) - failed_now, skipped, failed, time.perf_counter() - t0, p_csv,
                         files, dashboard)
