@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -284,3 +285,32 @@ def test_run_modes_prototype_table_and_plots(capsys, tmp_path, proto):
     assert (tmp_path / "plots" / "mode_01.png").exists() and (tmp_path / "plots" / "modes_overview.png").exists()
     back = read_modal(tmp_path / "proto.h5")
     np.testing.assert_allclose(back.frequencies, mm.frequencies[:12], rtol=1e-8)
+
+
+def test_exported_modes_keep_support_and_girder_lines(tmp_path, proto):
+    """``cosim modes --export`` keeps the prototype's support and girder lines, so a run from the file has the
+    prototype's spans (22.1 + 29.5 + 22.1 m, report Sec. 3) and default output nodes, not one 73.7 m span."""
+    from cosim.pipeline.setup import representative_nodes, structure_lines
+
+    s, mm = proto
+    sc = loads_scenario("[bridge]\nmodel = \"prototype\"\nn_modes = 12\n")
+    write_modal(mm.select(np.arange(12)), pbridge.cache_dir() / f"prototype-{pbridge.cache_key(sc.bridge)[:20]}.h5")
+    assert run_modes(sc, True, None, export=tmp_path / "proto.h5") == 0
+    back = read_modal(tmp_path / "proto.h5")
+    np.testing.assert_allclose(back.support_x, [0.0, 22.1, 51.6, 73.7], atol=1e-9)
+    assert back.girder_y.size == PrototypeData().n_girders
+    np.testing.assert_allclose(np.diff(back.girder_y), np.diff(back.girder_y)[0])
+    np.testing.assert_allclose(back.girder_y.mean(), 0.0, atol=1e-9)
+    sf = loads_scenario(f"[bridge]\nmodel = \"modal-file\"\npath = \"proto.h5\"\n", source=tmp_path / "s.toml")
+    from_file = pbridge.modal_model_from_config(sf.bridge, sf.base_dir)
+    built = pbridge.modal_model_from_config(sc.bridge)
+    for a, b in zip(structure_lines(sf, from_file), structure_lines(sc, built)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(representative_nodes(from_file, structure_lines(sf, from_file)[0]),
+                    representative_nodes(built, structure_lines(sc, built)[0])):
+        np.testing.assert_array_equal(a, b)
+    # a modal file without the lines (another program's) still runs, with the deck ends as supports
+    plain = write_modal(dataclasses.replace(back, support_x=None, girder_y=None), tmp_path / "plain.h5")
+    mp = read_modal(plain)
+    assert mp.support_x is None and mp.girder_y is None
+    np.testing.assert_allclose(structure_lines(sf, mp)[0], [0.0, 73.7], atol=1e-9)

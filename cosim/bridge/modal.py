@@ -187,6 +187,9 @@ class ModalModel:
         Deck material [Pa, -] and thickness [m].
     source
         Where the modes came from.
+    support_x, girder_y
+        x of the support lines and y of the girder lines [m, deck coordinates], when known (the models
+        cosim builds; a modal file written by ``cosim modes --export`` keeps them); None otherwise.
     """
 
     frequencies: np.ndarray
@@ -205,6 +208,8 @@ class ModalModel:
     deck_nu: float = 0.0
     deck_h: float = 0.0
     source: str = ""
+    support_x: np.ndarray | None = None
+    girder_y: np.ndarray | None = None
 
     # -- mesh pass-throughs ---------------------------------------------------------------------
     @property
@@ -300,7 +305,8 @@ def make_modal_model(
     kind: str = "plate", participation_: np.ndarray | None = None, effective_mass: np.ndarray | None = None,
     total_mass: np.ndarray | None = None, stress: np.ndarray | None = None, mode_kind: tuple[str, ...] | None = None,
     deck_E: float = 0.0, deck_nu: float = 0.0, deck_h: float = 0.0, EI: float = 0.0,
-    section_modulus: float | None = None, source: str = "",
+    section_modulus: float | None = None, source: str = "", support_x: np.ndarray | None = None,
+    girder_y: np.ndarray | None = None,
 ) -> ModalModel:
     """Build a :class:`ModalModel` and its precomputed deck fields from deck-node shapes (N, 6, m)."""
     frequencies = np.asarray(frequencies, dtype=float)
@@ -327,6 +333,8 @@ def make_modal_model(
         mode_kind=tuple(mode_kind) if mode_kind is not None else classify_modes(mesh, shapes),
         coef=deckmod.plate_coefficients(mesh, shapes), stress=np.asarray(stress, float),
         deck_E=deck_E, deck_nu=deck_nu, deck_h=deck_h, source=source,
+        support_x=None if support_x is None else np.asarray(support_x, float),
+        girder_y=None if girder_y is None else np.asarray(girder_y, float),
     )
 
 

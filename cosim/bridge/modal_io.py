@@ -17,6 +17,8 @@ HDF5 modal format (``format = "cosim-modes"``, ``format_version = 1``)
     /deck/node_xyz (N, 3)     m
     /deck/element_ids (E,)    id = strip * (nc - 1) + bay + 1
     /deck/element_nodes (E,4) node ids, counter-clockwise from (-x, -y)
+    /deck/support_x (s,)      optional: m, x of the support lines (drawn on plans; the spans of the summary)
+    /deck/girder_y  (g,)      optional: m, y of the girder lines
     /shapes        (N, 6, m)  mass-normalised mode shapes at the deck nodes:
                               ux, uy, uz [m], rx = dw/dy, ry = -dw/dx, rz [rad] per unit modal coordinate
     /participation (m, 6)     optional: Gamma = phi^T M r for Ux Uy Uz Rx Ry Rz [kg^0.5, kg^0.5 m]
@@ -78,6 +80,10 @@ def write_modal(mm: ModalModel, path: str | Path) -> Path:
         put("deck/node_xyz", mm.mesh.node_xyz, "m")
         put("deck/element_ids", mm.mesh.element_ids, "1")
         put("deck/element_nodes", mm.mesh.element_nodes, "1")
+        if mm.support_x is not None:
+            put("deck/support_x", np.asarray(mm.support_x, float), "m")
+        if mm.girder_y is not None:
+            put("deck/girder_y", np.asarray(mm.girder_y, float), "m")
         put("shapes", mm.shapes, "m, rad per unit modal coordinate (mass-normalised)")
         put("participation", mm.participation, "kg^0.5 (U), kg^0.5 m (R)")
         put("effective_mass", mm.effective_mass, "kg (U), kg m^2 (R)")
@@ -114,7 +120,8 @@ def read_modal(path: str | Path) -> ModalModel:
         if "deck/node_ids" in f and not np.array_equal(f["deck/node_ids"][()], mesh.node_ids):
             raise ValueError(f"{path}: deck/node_ids must be row * nc + column + 1 on the structured grid")
         shapes = f["shapes"][()]
-        opt = {k: f[k][()] for k in ("damping", "participation", "effective_mass", "total_mass", "stress") if k in f}
+        opt = {k: f[k][()] for k in ("damping", "participation", "effective_mass", "total_mass", "stress",
+                                     "deck/support_x", "deck/girder_y") if k in f}
         kinds = tuple(s.decode() if isinstance(s, bytes) else str(s) for s in f["mode_kind"][()]) if "mode_kind" in f else None
         attrs = dict(f.attrs)
     return make_modal_model(
@@ -122,5 +129,6 @@ def read_modal(path: str | Path) -> ModalModel:
         participation_=opt.get("participation"), effective_mass=opt.get("effective_mass"),
         total_mass=opt.get("total_mass"), stress=opt.get("stress"), mode_kind=kinds,
         deck_E=float(attrs.get("deck_E", 0.0)), deck_nu=float(attrs.get("deck_nu", 0.0)),
-        deck_h=float(attrs.get("deck_h", 0.0)), source=str(path),
+        deck_h=float(attrs.get("deck_h", 0.0)), source=str(path), support_x=opt.get("deck/support_x"),
+        girder_y=opt.get("deck/girder_y"),
     )

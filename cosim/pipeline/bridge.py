@@ -3,6 +3,7 @@
 from __future__ import annotations
 from cosim.bridge.modal import CACHE_VERSION, ModalModel, damping_ratios, modal_model_from_structure
 from cosim.bridge.modal_io import read_modal, write_modal
+import dataclasses
 import hashlib
 import json
 import logging
@@ -60,6 +61,25 @@ def build_structure(cfg) -> fe.StructureModel:
         return beam.build(cfg.spans, cfg.EI, cfg.mass_per_length, cfg.width, cfg.supports, cfg.elements_per_span,
                           cfg.section_modulus)
     raise ValueError(f"model {cfg.model!r} has no structure to assemble")
+
+
+def structure_lines(cfg, mesh) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Support-line x [m] and girder-line y [m] in deck coordinates of a built ``[bridge]`` model.
+
+    The prototype's support and girder lines (:func:`cosim.bridge.prototype.grid`), a beam's supports at the
+    span ends and its centre line; ``(None, None)`` for the other models (a plate has no lines; a modal
+    file carries its own).
+    """
+    gx, gy = np.asarray(mesh.grid_x), np.asarray(mesh.grid_y)
+    if cfg.model == "prototype":
+        from cosim.bridge.prototype import grid
+
+        pgx, pgy, cols, rows = grid(cfg.prototype)
+        if len(pgx) == len(gx) and len(pgy) == len(gy):
+            return gx[cols], gy[rows]
+    if cfg.model == "beam":
+        return gx[0] + np.concatenate([[0.0], np.cumsum(cfg.spans)]), np.array([0.5 * (gy[0] + gy[-1])])
+    return None, None
 
 
 def read_modal_file(path: Path, key_value: str, source: str | Path | None = None) -> ModalModel:
@@ -141,6 +161,9 @@ def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> M
     elif cfg.n_modes is not None and mm.n_modes < cfg.n_modes and cfg.model != "modal-file":
         log.warning("bridge.n_modes = %d: the %s model has %d modes (its degrees of freedom); all are used",
                     cfg.n_modes, cfg.model, mm.n_modes)
+    if cfg.model != "modal-file":
+        sx, gyl = structure_lines(cfg, mm.mesh)
+        mm = dataclasses.replace(mm, support_x=sx, girder_y=gyl)
     zeta = damping_ratios(mm.omega, cfg.damping, cfg.damping_ratio, cfg.rayleigh_frequencies)
     return mm.with_damping(zeta)
 

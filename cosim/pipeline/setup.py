@@ -82,17 +82,14 @@ def representative_nodes(modal, support_x: np.ndarray | None = None) -> tuple[np
 
 
 def structure_lines(scenario: Scenario, modal) -> tuple[np.ndarray, np.ndarray]:
-    """Support-line x [m] and girder-line y [m] in deck coordinates (for plots and defaults)."""
-    gx = np.asarray(modal.mesh.grid_x)
-    gy = np.asarray(modal.mesh.grid_y)
-    if scenario.bridge.model == "prototype":
-        from cosim.bridge.prototype import grid
+    """Support-line x [m] and girder-line y [m] in deck coordinates (for plots and defaults).
 
-        pgx, pgy, cols, rows = grid(scenario.bridge.prototype)
-        if len(pgx) == len(gx) and len(pgy) == len(gy):
-            return gx[cols], gy[rows]
-    if scenario.bridge.model == "beam":
-        return gx[0] + np.concatenate([[0.0], np.cumsum(scenario.bridge.spans)]), np.array([0.5 * (gy[0] + gy[-1])])
+    The model's own lines (:func:`cosim.pipeline.bridge.structure_lines`, kept in a modal file), else the
+    deck ends and no girder.
+    """
+    if modal.support_x is not None:
+        return np.asarray(modal.support_x), np.zeros(0) if modal.girder_y is None else np.asarray(modal.girder_y)
+    gx = np.asarray(modal.mesh.grid_x)
     return np.array([gx[0], gx[-1]]), np.zeros(0)
 
 
