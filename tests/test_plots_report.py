@@ -243,6 +243,19 @@ def test_modal_traffic_and_fatigue_tables(full) -> None:
     assert fat["fatigue punching-shear strength P_f0 [N]"].startswith("2.149e+05")
 
 
+def test_emtl_section_states_the_extreme_as_a_number(full) -> None:
+    """The EMTL section gives the extreme EMTL over the deck, its node, place and time (from the full field)."""
+    syn, _, page = full
+    rows = dict(r for r in _parse(page.read_text(encoding="utf-8")).tables["emtl"][0][1:])
+    n, k = np.unravel_index(int(np.argmin(syn.emtl.T)), syn.emtl.T.shape)
+    value = rows["extreme (most negative) EMTL over the deck [N]"]
+    assert _num(value.split()[0]) == pytest.approx(syn.emtl[k, n], rel=5e-4)
+    assert value.endswith(f"({syn.emtl[k, n] / 1e3:.1f} kN)")
+    assert rows["at node"] == str(n + 1)
+    assert rows["at (x, y) [m]"] == f"({syn.xyz[n, 0]:.2f}, {syn.xyz[n, 1]:.2f})"
+    assert _num(rows["time [s]"]) == pytest.approx(syn.t[k], abs=1e-9)
+
+
 def test_incomplete_run_is_reported_as_not_complete(tmp_path) -> None:
     syn = make_results(tmp_path / "bad.h5", complete=False)
     assert syn.path.name == "bad.partial.h5"

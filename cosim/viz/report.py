@@ -406,6 +406,27 @@ def _figure_section(section: str | tuple[str, ...], figs: dict[str, Path], what:
     return "".join(parts) if parts else _missing(what)
 
 
+def _emtl(res: Results, figs: dict[str, Path]) -> str:
+    """The extreme EMTL over the deck as a number (report 2.5, Table 4.2), where and when, then the figures."""
+    env, when = res.envelope("emtl_min"), res.envelope("emtl_min_time")
+    ids, xyz = res.node_ids, res.node_xyz
+    if env is None or ids is None or xyz is None or env.size != ids.size or not np.any(np.isfinite(env)):
+        return _missing("the EMTL envelope (/envelopes/emtl_min)") + _figure_section("emtl", figs, "EMTL")
+    i = int(np.nanargmin(env))
+    t = None if when is None or not np.isfinite(when[i]) else f"{fmt_si(float(when[i]))}"
+    rows: list[tuple[str, Any]] = [
+        ("extreme (most negative) EMTL over the deck [N]", f"{fmt_si(float(env[i]))} ({float(env[i]) / KN:.1f} kN)"),
+        ("at node", int(ids[i])),
+        ("at (x, y) [m]", f"({xyz[i, 0]:.2f}, {xyz[i, 1]:.2f})"),
+        ("time [s]", t),
+        ("nodes ever loaded downward", f"{int(np.sum(env < 0))} of {env.size}"),
+    ]
+    note = ("<p class='note'>EMTL: every wheel's tyre force (static share included) spread to the four nodes of the "
+            "deck element under it by bilinear weights and summed per node, negative downward (report 2.5, Eq. 10-11; "
+            "compare Table 4.2).</p>")
+    return _kv(rows) + note + _figure_section("emtl", figs, "EMTL")
+
+
 def _fatigue(res: Results, figs: dict[str, Path]) -> str:
     fs = fatigue_summary(res)
     if fs is None:
@@ -459,7 +480,7 @@ def report_html(res: Results, figures: dict[str, Path]) -> str:
         "displacement": _deck_field_note(res) + _figure_section(("deck", "displacement"), figures,
                                                                   "deck displacements"),
         "stress": _deck_field_note(res) + _figure_section("stress", figures, "deck stresses"),
-        "emtl": _figure_section("emtl", figures, "EMTL"),
+        "emtl": _emtl(res, figures),
         "fatigue": _fatigue(res, figures),
         "figures": _index(figures),
     }
