@@ -452,3 +452,17 @@ def test_selected_residual_of_some_steps_equals_that_of_every_step() -> None:
         rest = np.ones(50, bool)
         rest[steps] = False
         assert not part[rest].any()
+
+
+def test_cutoff_error_is_zero_when_every_mode_is_kept() -> None:
+    """With every mode of the model kept the residual is round-off: its cut-off loses nothing (error 0, not the
+    ratio of two round-off values), while 10 modes of the same plate leave a cut-off error to measure."""
+    st = plmod.build(plmod.PlateData(span=3.0, width=2.0, thickness=0.3, element_size=0.75))
+    n_dof = st.fe.reduced()[0].shape[0]
+    solver = rmod.StaticSolver(st)
+    every = mmod.modal_model_from_structure(st, n_modes=n_dof + 5)
+    assert every.n_modes == n_dof
+    assert rmod.build_residual(st, every, radius=1.0, solver=solver).cutoff_error == {"displacement": 0.0,
+                                                                                        "stress": 0.0}
+    some = rmod.build_residual(st, every.select(np.arange(10)), radius=1.0, solver=solver).cutoff_error
+    assert some["stress"] > 1e-3

@@ -66,6 +66,9 @@ DEFAULT_RADIUS = 2.5
 """Default cut-off radius [m] (``bridge.correction_radius``; see docs/local_stress.md for the error)."""
 PLATE_DOFS = (2, 3, 4)
 """Node DOFs a wheel loads: w, rx, ry."""
+ROUNDOFF = 1e-9
+"""A unit load's residual no larger than this fraction of its static response is round-off (all modes kept):
+the cut-off error statistics skip it."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -306,7 +309,12 @@ def build_residual(structure: fe.StructureModel, modal, radius: float = DEFAULT_
         for i, n in enumerate(nodes.tolist()):
             for j, d in enumerate(PLATE_DOFS):
                 f[n, d, 3 * i + j] = 1.0
-        u = solver.solve(f, refine=False) - modal_static(modal, f)
+        static = solver.solve(f, refine=False)
+        u = static - modal_static(modal, f)
+        # a residual at round-off of the static response (every mode of the model kept) is zero: its cut-off
+        # loses nothing, and the ratios of round-off values would measure nothing
+        flat = (-1, u.shape[-1])
+        exact = np.max(np.abs(u.reshape(flat)), axis=0) <= ROUNDOFF * np.max(np.abs(static.reshape(flat)), axis=0)
         Y = deck_outputs(structure, u)  # (R, c)
         for i, n in enumerate(nodes.tolist()):
             cols = Y[:, 3 * i:3 * i + 3]
@@ -318,6 +326,8 @@ def build_residual(structure: fe.StructureModel, modal, radius: float = DEFAULT_
                 far = dist > radius + diag  # dropped by every element at this node
                 w = cols[:, 0]  # the unit vertical load (a wheel's main part)
                 for kind, mask in (("displacement", w_rows), ("stress", is_stress)):
+                    if exact[3 * i]:
+                        continue
                     peak = float(np.max(np.abs(w[mask])))
                     sel = mask & far
                     drop = float(np.max(np.abs(w[sel]))) if sel.any() else 0.0
