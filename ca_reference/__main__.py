@@ -28,6 +28,13 @@ from ca_reference.stats import fundamental_diagram
 _TYPE_KEYS = ("cells", "vmax", "p", "share")
 
 
+def _share_sum(text: str) -> float:
+    """The sum of the shares as a valid type table gives them (before :func:`parse_types` normalises them)."""
+    stripped = text.strip()
+    data = json.loads(stripped) if stripped.startswith("{") else tomllib.loads(Path(text).read_text(encoding="utf-8"))
+    return float(sum(float(row["share"]) for row in data.values()))
+
+
 def parse_types(text: str) -> tuple[tuple[VehicleType, ...], np.ndarray]:
     """Parse a type table from a JSON string or a TOML file.
 
@@ -129,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.types is not None:
             types, shares = parse_types(args.types)
+            total = _share_sum(args.types)
+            if abs(total - 1.0) > 1e-6:
+                print(f"note: the --types shares sum to {total:g}; normalised to "
+                      + ", ".join(f"{t.name} {s:.4g}" for t, s in zip(types, shares)), file=sys.stderr)
         else:
             types, shares = (VehicleType("vehicle", args.length_cells, args.vmax, args.p),), None
         params = CAParams(cells=args.cells, lanes=args.lanes, types=types, p_change=args.p_change)
@@ -146,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({k: res[k] for k in ("density", "flow", "speed", "lane_changes")}))
         return 0
     print(f"# lanes={args.lanes} cells={args.cells} warmup={args.warmup} steps={args.steps} seed={args.seed}")
-    print("# types: " + ", ".join(f"{t.name}(cells={t.cells}, vmax={t.vmax}, p={t.p})" for t in types))
+    shown = np.ones(1) if shares is None else shares
+    print("# types: " + ", ".join(f"{t.name}(cells={t.cells}, vmax={t.vmax}, p={t.p}, share={s:.4g})"
+                                  for t, s in zip(types, shown)))
     print(f"{'density':>8} {'flow J':>9} {'+-':>8} {'speed':>7} {'changes':>9}")
     print(f"{'veh/cell':>8} {'veh/step':>9} {'':>8} {'cell/st':>7} {'/veh/step':>9}")
     for i, rho in enumerate(res["density"]):

@@ -315,6 +315,20 @@ def test_cli_types_toml_and_errors(tmp_path, capsys):
     assert rc == 2 and "missing.toml" in capsys.readouterr().err
 
 
+def test_cli_shares_that_do_not_sum_to_one_are_normalised_aloud(capsys):
+    rc = cli.main(["fd", "--cells", "200", "--densities", "0.1", "--warmup", "10", "--steps", "10", "--types",
+                   '{"car": {"cells": 1, "vmax": 4, "p": 0.25, "share": 0.5}, '
+                   '"truck": {"cells": 2, "vmax": 3, "p": 0.25, "share": 0.2}}'])
+    assert rc == 0
+    cap = capsys.readouterr()
+    assert "shares sum to 0.7" in cap.err and "car 0.7143" in cap.err and "truck 0.2857" in cap.err
+    assert "car(cells=1, vmax=4, p=0.25, share=0.7143)" in cap.out
+    rc = cli.main(["fd", "--cells", "200", "--densities", "0.1", "--warmup", "10", "--steps", "10", "--types",
+                   '{"car": {"cells": 1, "vmax": 4, "p": 0.25, "share": 0.25}, '
+                   '"truck": {"cells": 2, "vmax": 3, "p": 0.25, "share": 0.75}}'])
+    assert rc == 0 and "shares sum" not in capsys.readouterr().err
+
+
 def test_cli_table_runs_as_module():
     r = subprocess.run([sys.executable, "-m", "ca_reference", "fd", "--cells", "300", "--densities", "0.1",
                         "--warmup", "50", "--steps", "50"], capture_output=True, text=True, check=True)

@@ -143,3 +143,22 @@ def test_a_table_in_a_union_gives_its_own_error() -> None:
     assert err.value.key == "inner.rate" and "-1.0" in str(err.value)
     with pytest.raises(ConfigError, match="expected"):
         build(_Outer, {"inner": 3}, "x.toml")
+
+
+def test_checkpoint_interval_below_the_traffic_step_is_refused() -> None:
+    with pytest.raises(ConfigError) as err:
+        loads_scenario("[run]\ncheckpoint_every = 0.05\n[traffic]\nstep = 0.1\n", source="s.toml")
+    assert "s.toml" in str(err.value) and "run.checkpoint_every" in str(err.value) and "0.05" in str(err.value)
+    for ok in ("0.0", "0.1", "60.0"):
+        assert loads_scenario(f"[run]\ncheckpoint_every = {ok}\n").run.checkpoint_every == float(ok)
+
+
+def test_fatigue_keys_without_deck_outputs_are_reported(caplog) -> None:
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        loads_scenario("[output]\ndeck = false\n[fatigue]\ncounting = \"passage\"\n", source="s.toml")
+    assert any("output.deck = false" in r.message and "counting" in r.message for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        loads_scenario("[output]\ndeck = false\n", source="s.toml")
+        loads_scenario("[fatigue]\ncounting = \"passage\"\n", source="s.toml")
+    assert not caplog.records

@@ -67,6 +67,10 @@ def scenario_from_dict(
     scenario: Scenario = build(Scenario, data, source)
     scenario = dataclasses.replace(scenario, source=str(source) if source else None, overrides=tuple(overrides))
     _cross_checks(scenario)
+    fatigue = data.get("fatigue")
+    if isinstance(fatigue, dict) and fatigue and not scenario.output.deck:
+        log.warning("%s: output.deck = false: the fatigue analysis needs the deck-wide EMTL and is not done; the "
+                    "[fatigue] keys (%s) have no effect", source or "<scenario>", ", ".join(sorted(fatigue)))
     return dataclasses.replace(scenario, text=text or scenario.to_toml())
 
 
@@ -83,6 +87,11 @@ def _cross_checks(sc: Scenario) -> None:
             src, "output.rate", sc.output.rate,
             f"cannot sample faster than the structural step (1/dt = {1.0 / sc.run.dt:g} Hz)",
         )
+    if 0.0 < sc.run.checkpoint_every < sc.traffic.step - 1e-12:
+        raise ConfigError(src, "run.checkpoint_every", sc.run.checkpoint_every,
+                          f"checkpoints are taken between traffic steps: use 0 (none) or at least traffic.step = "
+                          f"{sc.traffic.step:g} s (a checkpoint saves the whole traffic state; every few tens of "
+                          f"seconds is usual)")
     warm = sc.run.warmup / sc.traffic.step
     if abs(warm - round(warm)) > 1e-6 * max(1.0, warm):
         raise ConfigError(src, "run.warmup", sc.run.warmup, f"must be a multiple of traffic.step = {sc.traffic.step} s")
