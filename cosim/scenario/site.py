@@ -137,7 +137,8 @@ def class_map(site: Site) -> site_classes.ClassMap:
     if cfg.class_map is not None:
         cmap = site_classes.load_class_map(site.path(cfg.class_map))
     if cfg.classes or cfg.by_axles:
-        cmap = cmap.with_overrides(cfg.classes, cfg.by_axles, source=f"{site.source} ({site.key('classes')})")
+        cmap = cmap.with_overrides(cfg.classes, cfg.by_axles, source=str(site.source),
+                                   keys=(site.key("classes"), site.key("by_axles")))
     return cmap
 
 

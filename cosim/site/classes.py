@@ -145,16 +145,27 @@ class ClassMap:
             return self.by_axles[n_axles]
         return fhwa_from_axles(n_axles, spacings, gross)
 
-    def resolve(self, label: str, source: str, key: str = "class") -> tuple[int | None, str]:
+    def resolve(self, label: str, source: str, key: str = "class", column: int | None = None) -> tuple[int | None, str]:
         """A class label from a file -> (FHWA class or None, model class).
 
         A label is an FHWA class number (``"9"``) or a model class name
         (``"heavy_truck"``).
 
+        Parameters
+        ----------
+        label
+            The label as written.
+        source
+            Where it comes from (``"<file> line <n>"``).
+        key
+            The column (or key) it comes from.
+        column
+            Position of that column in the header, from 1 (named in the error), if known.
+
         Raises
         ------
         ConfigError
-            A label the map does not know.
+            A label the map does not know, naming ``source``, ``key`` (and ``column``) and the label.
         """
         s = label.strip()
         if s in library.available():
@@ -166,11 +177,16 @@ class ClassMap:
         if math.isfinite(f) and f == int(f) and int(f) in self.model:
             return int(f), self.model[int(f)]
         known = ", ".join([str(k) for k in sorted(self.model)] + list(library.available()))
-        raise ConfigError(source, key, label, f"unknown class; known: FHWA classes and model classes {known}")
+        col = f" (column {column})" if column is not None else ""
+        raise ConfigError(source, key, label, f"unknown class{col}; known: FHWA classes and model classes {known}")
 
     def with_overrides(self, model: Mapping[Any, str] | None = None, by_axles: Mapping[Any, Any] | None = None,
-                       wim_classes: Sequence[str] | None = None, source: str = "<class map>") -> ClassMap:
+                       wim_classes: Sequence[str] | None = None, source: str = "<class map>",
+                       keys: tuple[str, str] = ("model", "by_axles")) -> ClassMap:
         """A copy with some entries replaced (keys may be strings, as in TOML).
+
+        ``keys`` names the two tables in errors: ``model`` and ``by_axles`` in a class-map file, the scenario's
+        ``traffic.site.classes`` and ``traffic.site.by_axles`` for its overrides.
 
         Raises
         ------
@@ -179,14 +195,14 @@ class ClassMap:
         """
         new_model = dict(self.model)
         for k, v in (model or {}).items():
-            c = _int_key(k, source, "model", 1, 13)
+            c = _int_key(k, source, keys[0], 1, 13)
             if v not in library.available():
-                raise ConfigError(source, f"model.{k}", v, f"unknown model class; known: {', '.join(library.available())}")
+                raise ConfigError(source, f"{keys[0]}.{k}", v, f"unknown model class; known: {', '.join(library.available())}")
             new_model[c] = v
         new_axles = dict(self.by_axles)
         for k, v in (by_axles or {}).items():
-            n = _int_key(k, source, "by_axles", 2, 20)
-            c = _int_key(v, source, f"by_axles.{k}", 1, 13)
+            n = _int_key(k, source, keys[1], 2, 20)
+            c = _int_key(v, source, f"{keys[1]}.{k}", 1, 13)
             new_axles[n] = c
         wc = self.wim_classes if wim_classes is None else tuple(wim_classes)
         for c in wc:

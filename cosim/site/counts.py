@@ -3,7 +3,8 @@
 File (``docs/site_data.md``): CSV with the columns ``interval_start,
 interval_end, lane, class, count``.  Times are seconds from the start of the
 day or ISO 8601 date-times; intervals may have any length (15 min, 1 h) and
-are replayed in time order as a day profile.  Lanes are numbered from 1 (the
+are replayed in time order as a day profile; they must cover the span from the
+first to the last without a gap or an overlap.  Lanes are numbered from 1 (the
 rightmost, slow lane) to the number of lanes; ``class`` is an FHWA class
 number or a model class name (:mod:`cosim.site.classes`).
 """
@@ -19,6 +20,10 @@ import numpy as np
 from cosim.core.errors import ConfigError
 from cosim.site import tables
 from cosim.site.classes import DEFAULT_CLASS_MAP, ClassMap
+
+GAP_TOLERANCE: float = 1.0e-6
+"""Largest difference [s] between an interval's end and the next interval's start that still counts as
+contiguous (round-off of ``hh:mm:ss.f`` times); more is a gap in the counts."""
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -106,10 +111,12 @@ def read_counts(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAULT_CL
     ------
     ConfigError
         Missing or misspelled columns; a negative or non-integer count; an
-        interval that runs backwards or overlaps another; a lane out of
-        range; a class the map does not know; a repeated (interval, lane,
-        class); an empty file.  The error names the file and line, the column
-        and the value.
+        interval that runs backwards or overlaps another; a gap between the
+        intervals (a time between the first interval's start and the last
+        one's end that no interval covers: missing data, while a measured
+        zero is a line with count 0); a lane out of range; a class the map
+        does not know; a repeated (interval, lane, class); an empty file.  The
+        error names the file and line, the column and the value.
     """
     t = tables.read_table(path, ("interval_start", "interval_end", "lane", "class", "count"))
     if not t.rows:
@@ -125,21 +132,27 @@ def read_counts(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAULT_CL
         lane = tables.as_int(t, row, "lane", lo=1, hi=n_lanes) - 1
         label = tables.cell(t, row, "class")
         if label not in labels:
-            labels[label] = class_map.resolve(label, t.where(row), "class")[1]
+            labels[label] = class_map.resolve(label, t.where(row), "class", t.columns["class"].index)[1]
         n = tables.as_int(t, row, "count", lo=0)
         recs.append((a, b, lane, label, n, row))
     intervals: dict[tuple[float, float], int] = {}
-    first_line: dict[tuple[float, float], int] = {}
+    first_row: dict[tuple[float, float], tables.Row] = {}
     for a, b, _, _, _, row in recs:
         if (a, b) not in intervals:
             intervals[(a, b)] = 0
-            first_line[(a, b)] = row.line
+            first_row[(a, b)] = row
     ordered = sorted(intervals)
     for (a0, b0), (a1, b1) in itertools.pairwise(ordered):
+        r0, r1 = first_row[(a0, b0)], first_row[(a1, b1)]
         if a1 < b0:
-            line = first_line[(a1, b1)]
-            raise ConfigError(f"{t.path} line {line}", "interval_start", a1,
-                              f"interval [{a1:g}, {b1:g}) s overlaps [{a0:g}, {b0:g}) s of line {first_line[(a0, b0)]}")
+            raise ConfigError(t.where(r1), "interval_start", a1,
+                              f"interval [{a1:g}, {b1:g}) s overlaps [{a0:g}, {b0:g}) s of line {r0.line}")
+        if a1 > b0 + GAP_TOLERANCE:
+            gap_start, gap_end = r0.values["interval_end"], r1.values["interval_start"]
+            raise ConfigError(t.where(r1), "interval_start", gap_end,
+                              f"gap in the counts: no interval covers [{gap_start}, {gap_end}), from the interval_end "
+                              f"of line {r0.line} to this line; a missing interval is missing data: give its lines, "
+                              "with count 0 where no vehicle passed")
     for k, iv in enumerate(ordered):
         intervals[iv] = k
     classes = tuple(sorted(labels, key=_sort_key))

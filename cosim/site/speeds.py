@@ -3,7 +3,8 @@
 File (``docs/site_data.md``): CSV with ``lane, class`` and either ``mean, sd``
 or two or more percentile columns ``pNN`` (e.g. ``p15, p50, p85``), to which a
 normal distribution is fitted (:func:`normal_from_percentiles`); an optional
-``n`` column weights lines that pool into one model class.  Default unit m/s
+``n`` column weights lines that pool into one model class.  One line per lane
+and class (a repeated one is refused).  Default unit m/s
 (``mean[km/h]`` or ``# units: speed=km/h`` for others).  Speeds can also come
 from the WIM records (:func:`speeds_from_wim`).
 """
@@ -108,7 +109,9 @@ def read_spot_speeds(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAU
     ConfigError
         Missing or misspelled columns, neither ``mean, sd`` nor two
         percentile columns, negative or non-numeric values, decreasing
-        percentiles, a lane out of range, an unknown class.
+        percentiles, a lane out of range, an unknown class, a lane and class
+        given twice (``"9"`` and ``"9.0"`` are one class; different labels of
+        one model class, ``"2"`` and ``"car"``, pool in :func:`speed_table`).
     """
     src = str(path)
     # percentile columns are open-ended: read the header first to allow them
@@ -116,10 +119,17 @@ def read_spot_speeds(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAU
     pcols = tuple(c for c in header if _PCOL.match(c))
     t = tables.read_table(path, ("lane", "class"), optional=("n",) + pcols, one_of=(("mean", "sd"),) + ((pcols,) if len(pcols) >= 2 else ()))
     out = []
+    seen: dict[tuple[int, int | str], int] = {}
     for row in t.rows:
         lane = tables.as_int(t, row, "lane", lo=1, hi=n_lanes) - 1
         label = tables.cell(t, row, "class")
-        _, mc = class_map.resolve(label, t.where(row), "class")
+        fhwa, mc = class_map.resolve(label, t.where(row), "class", t.columns["class"].index)
+        key = (lane, fhwa if fhwa is not None else mc)
+        if key in seen:
+            raise ConfigError(t.where(row), "lane, class", (row.values["lane"], label),
+                              f"duplicate line: lane {lane + 1}, class {label} already has spot speeds on line {seen[key]} "
+                              f"(lines {seen[key]} and {row.line}); give one line per lane and class")
+        seen[key] = row.line
         n = tables.as_float(t, row, "n", positive=True) if "n" in t.columns and row.values.get("n", "") != "" else 1.0
         if "mean" in t.columns and row.values.get("mean", "") != "":
             mean = tables.as_float(t, row, "mean", quantity="speed", positive=True)

@@ -180,11 +180,12 @@ def read_table(path: str | Path, required: Iterable[str], optional: Iterable[str
 
 def _check_header(src: str, line: int, columns: dict[str, Column], required: tuple[str, ...],
                   one_of: Iterable[Iterable[str]]) -> None:
+    # every column here is an allowed one (an unknown, misspelled name was refused with a "did you mean"):
+    # a present column is never a misspelling of the missing one, so list the header instead of guessing
     for name in required:
         if name not in columns:
-            near = difflib.get_close_matches(name, [c for c in columns], n=1)
-            hint = f" (is {near[0]!r} misspelled?)" if near else ""
-            raise ConfigError(f"{src} line {line}", name, None, f"required column missing{hint}")
+            raise ConfigError(f"{src} line {line}", name, None,
+                              f"required column {name!r} missing; the header has {', '.join(columns)}")
     groups = [tuple(g) for g in one_of]
     if groups and not any(all(c in columns for c in g) for g in groups):
         want = " or ".join("(" + ", ".join(g) + ")" for g in groups)

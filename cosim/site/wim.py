@@ -226,7 +226,10 @@ def read_wim_csv(path: str | Path, n_lanes: int, gross_tolerance: float = GROSS_
         if "class" in t.columns and row.values.get("class", "") != "":
             cls = tables.as_int(t, row, "class", lo=1, hi=13)
         elif "axles" not in t.columns or row.values.get("axles", "") == "":
-            raise ConfigError(t.where(row), "class", "", "give the class or the axle count")
+            blank = [c for c in ("class", "axles") if c in t.columns]
+            raise ConfigError(t.where(row), ", ".join(blank), "",
+                              f"empty value (column{'s' if len(blank) > 1 else ''} "
+                              f"{', '.join(str(t.columns[c].index) for c in blank)}): give the class or the axle count")
         length = tables.as_float(t, row, "length", quantity="length", positive=True) \
             if "length" in t.columns and row.values.get("length", "") != "" else None
         rec = WimRecord(
