@@ -61,6 +61,11 @@ FORMAT_VERSION = layout.FORMAT_VERSION
 _ROOT = layout.ROOT.key  # root attribute names, checked against the layout
 
 
+SERIES_BUFFER_BYTES: int = 16 * 2**20
+"""Most bytes a growing dataset (:class:`Series`) buffers before it writes them (fewer rows than ``block`` when
+its rows are wide: every node and element of the prototype buffered 1024 rows of 83 kB, twice over while
+writing them)."""
+
 FLUSH_INTERVAL: float = 10.0
 """Default wall time between flushes of a streaming results file [s] (what a kill may lose)."""
 
@@ -206,14 +211,17 @@ class ResultsWriter:
         units, dtype
             Only with a path: the ``units`` attribute and the element type (default float64).
         block
-            Rows buffered in memory before a write.
+            Rows buffered in memory before a write (fewer when they take more than :data:`SERIES_BUFFER_BYTES`,
+            but at least one chunk's).
         attrs
             Further attributes (with a spec: only attributes it declares).
         """
         name, units, dtype, attrs = _resolve(name, units, dtype, attrs)
         self._not_streaming(name)
         dtype = np.float64 if dtype is None else dtype
-        chunk_rows = max(1, min(block, int(2**20 / max(1, int(np.prod(row_shape)) * np.dtype(dtype).itemsize))))
+        row_bytes = max(1, int(np.prod(row_shape)) * np.dtype(dtype).itemsize)
+        chunk_rows = max(1, min(block, int(2**20 / row_bytes)))
+        block = max(chunk_rows, min(block, SERIES_BUFFER_BYTES // row_bytes))  # wide rows: fewer rows buffered
         # an empty row dimension (no points selected, say) needs an unlimited maxshape to be chunked
         maxshape = (None, *(d if d > 0 else None for d in row_shape))
         chunks = (chunk_rows, *(max(1, d) for d in row_shape))

@@ -298,6 +298,117 @@ def check_tiles_memory(cfg, mesh, source=None) -> None:
                           "tiles (4 m on the prototype needs about 1.1 GiB) or a smaller correction_tile_rank")
 
 
+HISTORY_MEMORY_WARN_FRACTION = 0.5
+"""Fraction of :func:`available_memory` above which the estimated peak of a run with its selected histories
+(:func:`history_memory_bytes`) is logged as a warning (other programs need memory too)."""
+
+RUN_BASE_BYTES = 0.41 * 2**30
+"""Memory [bytes] of a coupled run besides its selected histories: the interpreter and its compiled kernels,
+the modes, the deck-wide residual and envelopes, SUMO in-process (measured: the prototype's main job with its
+three nodes and three elements peaks at 0.41 GiB, ``/usr/bin/time -v``; a beam takes less)."""
+
+DEFAULT_HISTORY_IDS = 3
+"""Nodes (and elements) counted for an ``output.nodes`` / ``output.elements`` left to its default (the report's
+three on the prototype, the mid-span nodes of another deck)."""
+
+
+def available_memory() -> float:
+    """Memory [bytes] this machine can give a run: its physical memory (``os.sysconf``), or the control group's
+    limit when that is lower (a container, a batch job); ``inf`` when neither can be read.  What other programs
+    use at the moment is not subtracted (:data:`HISTORY_MEMORY_WARN_FRACTION` leaves room for them)."""
+    total = float("inf")
+    try:
+        total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):
+        pass
+    for limit in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(limit).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, float(text))
+    return total
+
+
+def history_memory_bytes(mesh, n_nodes: int, n_elements: int, n_modes: int = 30, correction: bool = True,
+                         steps_per_block: int = 50, emtl: bool = True) -> dict[str, float]:
+    """Estimated peak memory [bytes] of a coupled run that stores the histories of ``n_nodes`` nodes and
+    ``n_elements`` elements of ``mesh`` (``output.nodes``, ``output.elements``).
+
+    It counts, for the ``k = 3 n_nodes + 6 n_elements`` selected outputs:
+
+    * ``residual``: their exact residual, ``E x 12 x k`` float64 (``correction``: ``bridge.static_correction``
+      on a deck with a stiffness matrix), held from the set-up to the end of the run
+      (:func:`selected_residual_from_config`);
+    * ``build``: the working memory of building it, one chunk of outputs (:data:`SELECTED_CHUNK_BYTES`,
+      :func:`selected_build_bytes`; a cache hit needs less), before the loop;
+    * ``loop``: the loop's buffers per output: the recorder's 256 samples of the residual and of the
+      histories, a block's residual rows (``steps_per_block`` structural steps per traffic step), the
+      results file's write buffers of the node, element (and ``emtl``: EMTL) histories
+      (:data:`cosim.io.writer.SERIES_BUFFER_BYTES`, twice while writing), the modal shapes of the outputs;
+    * ``base``: :data:`RUN_BASE_BYTES`, the rest of the run.
+
+    ``total = base + residual + max(build, loop)``.  Measured on the prototype (``docs/performance.md``):
+    every node and element (k = 15 822) peaks at 3.06 GiB with a cache miss and 3.01 GiB with a hit (8 s
+    recorded), estimated 3.10 GiB (+1 %, +3 %); the main job's three nodes and elements at 0.41 GiB, estimated
+    0.43 GiB (+5 %).  Before the chunked build the miss peaked at 10.31 GiB and the hit at 5.27 GiB.
+    It does not count the figures and the report written after the run (:mod:`cosim.viz`).
+    """
+    from cosim.io.writer import SERIES_BUFFER_BYTES
+
+    E = mesh.element_ids.size
+    h = 3 * int(n_nodes) + 6 * int(n_elements)  # history values per sample
+    k = h if correction else 0  # residual rows
+    residual = 8.0 * E * 12 * k
+    build = 0.0
+    if k:
+        per = max(4, int(SELECTED_CHUNK_BYTES // max(1.0, selected_build_bytes(mesh))))
+        build = min(k, per) * selected_build_bytes(mesh)
+    series = 0.0
+    for row in (8 * 3 * n_nodes, 8 * 6 * n_elements) + ((8 * n_nodes,) if emtl else ()):
+        if row:
+            rows = min(1024, max(max(1, 2**20 // row), SERIES_BUFFER_BYTES // row))
+            series += 2.0 * rows * row
+    loop = 8.0 * (256 * (k + 2 * h) + steps_per_block * (3 * k + 2 * h) + n_modes * h) + series
+    total = RUN_BASE_BYTES + residual + max(build, loop)
+    return {"total": total, "base": RUN_BASE_BYTES, "residual": residual, "build": build, "loop": loop}
+
+
+def check_history_memory(scenario, mesh, source=None) -> None:
+    """ConfigError when the run's estimated peak with the histories of ``output.nodes`` and
+    ``output.elements`` (:func:`history_memory_bytes`) exceeds :func:`available_memory`; a warning above
+    :data:`HISTORY_MEMORY_WARN_FRACTION` of it.  The error names the list that takes more (the key), both
+    counts and the estimate."""
+    from cosim.core.errors import ConfigError
+
+    out, cfg = scenario.output, scenario.bridge
+    nodes = DEFAULT_HISTORY_IDS if out.nodes is None else len(out.nodes)
+    elements = DEFAULT_HISTORY_IDS if out.elements is None else len(out.elements)
+    need = history_memory_bytes(mesh, nodes, elements, n_modes=int(cfg.n_modes or 30),
+                                correction=bool(cfg.static_correction) and cfg.model != "modal-file",
+                                steps_per_block=max(1, round(scenario.traffic.step / scenario.run.dt)),
+                                emtl=bool(out.deck))
+    avail = available_memory()
+    total = need["total"]
+    if total <= HISTORY_MEMORY_WARN_FRACTION * avail:
+        return
+    if out.elements is not None and (out.nodes is None or 6 * elements >= 3 * nodes):
+        key = "output.elements"
+    else:
+        key = "output.nodes" if out.nodes is not None else "output.elements"
+    what = (f"{nodes} nodes and {elements} elements with full histories: an estimated {total / 2**30:.1f} GiB at "
+            f"the run's peak ({need['residual'] / 2**30:.1f} GiB of it the exact residual of their "
+            f"{3 * nodes + 6 * elements} outputs")
+    if total > avail:
+        raise ConfigError(source, key, None,
+                          f"{what}), more than the {avail / 2**30:.1f} GiB of this machine: list fewer (the deck-wide "
+                          "envelopes already give every node's and element's extremes), or set "
+                          "bridge.static_correction = false (modal histories: no residual to hold)")
+    log.warning("%s: %s: %s), more than %.0f %% of the %.1f GiB of this machine", source or "<scenario>", key, what,
+                100 * HISTORY_MEMORY_WARN_FRACTION, avail / 2**30)
+
+
 def tiles_from_config(cfg, modal: ModalModel, structure_fn, solver_fn):
     """The block low-rank residual (:func:`cosim.bridge.residual_tiles.build_tiles`) of ``bridge.correction_tile``
     and ``bridge.correction_tile_rank``: ``(near, far)``, cached next to the modes as ``MODEL-KEY.tiles-TKEY.h5``.
@@ -320,7 +431,92 @@ def tiles_from_config(cfg, modal: ModalModel, structure_fn, solver_fn):
                    lambda nf, p: residual_io.write_tiles(nf[0], nf[1], p))
 
 
-def selected_residual_from_config(cfg, modal: ModalModel, rows, structure_fn, solver_fn) -> np.ndarray:
+SELECTED_CHUNK_BYTES = 256 * 2**20
+"""Working memory [bytes] of one chunk of the selected outputs' residual (:func:`selected_residual_from_config`):
+its static solves go in chunks of outputs, so building it needs the result plus this much, not the result plus
+about four times the result (one call for all of them: 10.3 GiB for every node and element of the prototype)."""
+
+
+def selected_build_bytes(mesh) -> float:
+    """Working memory [bytes] per selected output of one call of :func:`cosim.bridge.residual.selected_residual`
+    (float64): about four deck-DOF columns (``6 N``: the output functional, the loads, the solve and its
+    refinement) and two element-gathered ones (``12 E``) besides the result's own column (measured with
+    tracemalloc on the prototype: 0.67 MB per output, this gives 0.68 MB)."""
+    N, E = mesh.node_ids.size, mesh.element_ids.size
+    return 8.0 * (4 * 6 * N + 2 * 12 * E)
+
+
+def _selected_chunks(mesh, ns: int) -> list[np.ndarray]:
+    """Column ranges of the chunked build of ``ns`` selected outputs: one range when they fit in
+    :data:`SELECTED_CHUNK_BYTES`, else balanced ranges of at least 4 outputs (a single output's solve
+    rounds its modal part differently from the same output among others: one output is never a chunk
+    of a larger selection, so the chunks give the bits of one call for all outputs)."""
+    per = max(4, int(SELECTED_CHUNK_BYTES // max(1.0, selected_build_bytes(mesh))))
+    if ns <= per:
+        return [np.arange(ns)]
+    return np.array_split(np.arange(ns), -(-ns // per))
+
+
+def _selected_build(structure, modal, rows: np.ndarray, solver) -> np.ndarray:
+    """(E, 12, ns) exact residual of the outputs ``rows`` (:func:`cosim.bridge.residual.selected_residual`,
+    transposed), built chunk by chunk (:func:`_selected_chunks`) into the result."""
+    from cosim.bridge import residual as rmod
+
+    E = modal.mesh.element_ids.size
+    out = np.empty((E, 12, rows.size))
+    for cols in _selected_chunks(modal.mesh, rows.size):
+        out[:, :, cols[0]:cols[-1] + 1] = rmod.selected_residual(structure, modal, rows[cols], solver).transpose(0, 2, 1)
+    return out
+
+
+def _selected_elements_per_read(ns: int) -> int:
+    """Elements per read or write of the selected residual's cache (about :data:`SELECTED_CHUNK_BYTES` / 8)."""
+    return max(1, int(SELECTED_CHUNK_BYTES // 8 // max(1, 12 * 8 * ns)))
+
+
+def _selected_save(path: Path, out: np.ndarray) -> None:
+    """Write the (E, 12, ns) residual ``out`` as the .npy file of its (E, ns, 12) transpose (what ``np.save``
+    of the transpose writes, to the byte), a few elements at a time."""
+    E, _, ns = out.shape
+    with open(path, "wb") as f:
+        np.lib.format.write_array_header_1_0(f, {"descr": np.lib.format.dtype_to_descr(out.dtype),
+                                                  "fortran_order": False, "shape": (E, ns, 12)})
+        step = _selected_elements_per_read(ns)
+        f.writelines(np.ascontiguousarray(out[e0:e0 + step].transpose(0, 2, 1)).data for e0 in range(0, E, step))
+
+
+def _selected_load(path: Path, ns: int) -> np.ndarray | None:
+    """The (E, 12, ns) residual from the cache file ``path`` (an (E, ns, 12) float64 .npy), read a few
+    elements at a time into its transpose (no second copy); None when the file holds another shape.
+
+    Raises
+    ------
+    OSError, ValueError
+        An unreadable or truncated file.
+    """
+    fmt = np.lib.format
+    with open(path, "rb") as f:
+        version = fmt.read_magic(f)
+        shape, fortran, dtype = (fmt.read_array_header_1_0(f) if version == (1, 0) else fmt.read_array_header_2_0(f))
+        if len(shape) != 3 or shape[1] != ns or shape[2] != 12:
+            return None
+        if fortran or dtype != np.dtype(np.float64):  # not what this function writes: the whole array, as np.load
+            arr = np.load(path, allow_pickle=False)
+            return np.ascontiguousarray(np.transpose(arr, (0, 2, 1)), np.float64)
+        E = shape[0]
+        out = np.empty((E, 12, ns))
+        step = _selected_elements_per_read(ns)
+        buf = np.empty((min(step, E), ns, 12))
+        for e0 in range(0, E, step):
+            view = buf[:min(step, E - e0)]
+            if f.readinto(view.data) != view.nbytes:
+                raise ValueError(f"{path.name} is truncated")
+            out[e0:e0 + len(view)] = view.transpose(0, 2, 1)
+    return out
+
+
+def selected_residual_from_config(cfg, modal: ModalModel, rows, structure_fn, solver_fn,
+                                  term_major: bool = False) -> np.ndarray:
     """The exact residual of the selected outputs ``rows`` (:func:`cosim.bridge.residual.selected_residual`),
     cached next to the modes as ``MODEL-KEY.selected-HASH.npy`` (same ``bridge.cache`` switch).
 
@@ -328,6 +524,10 @@ def selected_residual_from_config(cfg, modal: ModalModel, rows, structure_fn, so
     rounds differently with another number of BLAS threads (measured: 6e-14 relative), so two runs of
     one scenario in different processes (a study worker, a fresh ``cosim run``) agree only when they
     read the same residual.
+
+    It is built in chunks of outputs (:data:`SELECTED_CHUNK_BYTES`; the same bits as one call) and read from
+    and written to the cache a few elements at a time, so the memory it takes is the result's own
+    (``E x 12 x k`` float64: 2.6 GB for every node and element of the prototype) plus a chunk.
 
     Parameters
     ----------
@@ -339,27 +539,28 @@ def selected_residual_from_config(cfg, modal: ModalModel, rows, structure_fn, so
         (k,) output rows (:func:`cosim.pipeline.correction.selected_rows`).
     structure_fn, solver_fn
         ``() -> StructureModel`` and ``() -> StaticSolver``, called only when the cache misses.
+    term_major
+        Return the (E, 12, k) transpose (C-contiguous: what
+        :class:`~cosim.response.correction.StaticCorrection` evaluates, without a copy) instead of (E, k, 12).
     """
-    from cosim.bridge import residual as rmod
-
     rows = np.asarray(rows, np.int64)
     digest = hashlib.sha256(rows.tobytes() + str(modal.n_modes).encode()).hexdigest()[:16]
     path = cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.selected-{digest}.npy"
+    out = None
     if cfg.cache and path.exists():
         try:
-            out = np.load(path, allow_pickle=False)
-            if out.ndim == 3 and out.shape[1] == rows.size:
-                return out
+            out = _selected_load(path, rows.size)
         except (OSError, ValueError) as exc:
             log.warning("ignoring unreadable residual cache %s: %s", path, exc)
-    out = rmod.selected_residual(structure_fn(), modal, rows, solver_fn())
-    if cfg.cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + f".tmp{os.getpid()}.npy")
-            np.save(tmp, out)
-            os.replace(tmp, path)
-        except OSError as exc:
-            log.warning("could not write the residual cache %s: %s", path, exc)
-    return out
+    if out is None:
+        out = _selected_build(structure_fn(), modal, rows, solver_fn())
+        if cfg.cache:
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(path.name + f".tmp{os.getpid()}.npy")
+                _selected_save(tmp, out)
+                os.replace(tmp, path)
+            except OSError as exc:
+                log.warning("could not write the residual cache %s: %s", path, exc)
+    return out if term_major else out.transpose(0, 2, 1)
 

@@ -66,7 +66,8 @@ def make_correction(scenario: Scenario, modal, nodes: np.ndarray, elements: np.n
         return cache["solver"]
 
     rows = selected_rows(modal.mesh, nodes, elements)
-    selected = selected_residual_from_config(cfg, modal, rows, structure, solver) if rows.size else None
+    selected = (selected_residual_from_config(cfg, modal, rows, structure, solver, term_major=True)
+                if rows.size else None)  # (E, 12, ns): what StaticCorrection keeps, without a copy
     influence = tiles = None
     if scenario.output.deck and float(cfg.correction_tile) > 0:
         from cosim.pipeline.bridge import tiles_from_config
@@ -82,7 +83,7 @@ def make_correction(scenario: Scenario, modal, nodes: np.ndarray, elements: np.n
         lowrank = lowrank_from_config(cfg, modal, influence, structure, solver)
         if lowrank is not None:
             influence = near_minus_lowrank(influence, lowrank)
-    corr = StaticCorrection(modal.mesh, influence, selected, n_nodes_selected=len(nodes), tiles=tiles)
+    corr = StaticCorrection(modal.mesh, influence, selected, n_nodes_selected=len(nodes), tiles=tiles, term_major=True)
     corr.lowrank = lowrank  # the far field: extra columns of the deck-wide field (cosim.response.envelope)
     attrs = {"static_correction": True, "correction_radius": float(cfg.correction_radius),
              "correction_histories": "exact (no cut-off)"}

@@ -234,8 +234,9 @@ def path_on(scenario: Scenario, mesh) -> RoadPath:
 
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
-    fit on a plate deck, ``output.points`` lie on the deck, and the tiled residual (``bridge.correction_tile``)
-    fits in memory.
+    fit on a plate deck, ``output.points`` lie on the deck, the histories of ``output.nodes`` and
+    ``output.elements`` fit in memory (:func:`cosim.pipeline.bridge.check_history_memory`), and the tiled
+    residual (``bridge.correction_tile``) fits in memory.
 
     Raises
     ------
@@ -252,6 +253,9 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
         if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):
             raise ConfigError(scenario.source, f"output.points[{i}]", [x, y],
                               f"not on the deck: x in [{gx[0]:g}, {gx[-1]:g}] m, y in [{gy[0]:g}, {gy[-1]:g}] m")
+    from cosim.pipeline.bridge import check_history_memory
+
+    check_history_memory(scenario, mesh, scenario.source)
     cfg = scenario.bridge
     if scenario.output.deck and cfg.static_correction and cfg.model != "modal-file":
         from cosim.pipeline.bridge import check_tiles_memory

@@ -691,6 +691,10 @@ class StaticCorrection:
     selected
         (E, ns, 12) exact residual of the selected outputs (:func:`cosim.bridge.residual.selected_residual`),
         or None.
+    term_major
+        ``selected`` is already the (E, 12, ns) transpose, C-contiguous float64
+        (:func:`cosim.pipeline.bridge.selected_residual_from_config` with ``term_major``): it is kept as
+        it is instead of copied (every node and element of the prototype: 2.6 GB).
     n_nodes_selected
         How many of the ``ns`` selected rows are node rows (3 per node; the rest are element rows, 6 each).
     tiles
@@ -699,7 +703,7 @@ class StaticCorrection:
     """
 
     def __init__(self, mesh, influence=None, selected: np.ndarray | None = None, n_nodes_selected: int = 0,
-                 tiles=None) -> None:
+                 tiles=None, term_major: bool = False) -> None:
         self.gx = np.ascontiguousarray(mesh.grid_x, np.float64)
         self.gy = np.ascontiguousarray(mesh.grid_y, np.float64)
         self.x0 = float(self.gx[0])
@@ -708,7 +712,11 @@ class StaticCorrection:
         if influence is not None:
             self._pack = pack_influence(influence)
         # (E, 12, ns): the sum over the 12 terms runs over contiguous outputs
-        self.selected = None if selected is None else np.ascontiguousarray(np.transpose(selected, (0, 2, 1)), np.float64)
+        if selected is not None and term_major:
+            self.selected = np.ascontiguousarray(selected, np.float64)  # no copy when it is so already
+        else:
+            self.selected = None if selected is None else np.ascontiguousarray(np.transpose(selected, (0, 2, 1)),
+                                                                                np.float64)
         self.n_sel = 0 if selected is None else int(self.selected.shape[2])
         self.n_node_rows = int(n_nodes_selected) * 3
         self.tiles = tiles if influence is not None else None
