@@ -124,11 +124,12 @@ class CountingState:
             self.B[kf.B_IDLE] = False
 
     def grow(self) -> None:
-        """Grow the rainflow stack so that the next sample (at most two pushes per node) fits.
+        """Grow the rainflow stack so that the next step fits (at most two pushes per node and sample, and
+        ``1 + MAX_CROSSINGS`` samples of a node in a step: :data:`cosim.loads.counting_kernel.STACK_MARGIN`).
 
-        The kernels return a negative count when a node has come within two entries of the capacity.
+        The kernels return a negative count when a node has come within that many entries of the capacity.
         """
-        need = int(self.info[_kf.INFO_MAX_DEPTH]) + 2
+        need = int(self.info[_kf.INFO_MAX_DEPTH]) + _kf.STACK_MARGIN
         if need > self.stack.shape[1]:
             grown = np.zeros((self.n, max(2 * self.stack.shape[1], need)))
             grown[:, :self.stack.shape[1]] = self.stack

@@ -50,6 +50,11 @@ from cosim.loads import counting_kernel as _kf
 from cosim.loads.counting import P_REF, CountingState, PassageCounter, StreamingRainflow
 from cosim.numerics.grid import grid_distribute
 
+_NO_SPEED = np.zeros(0)
+_NO_SLOT = np.zeros(0, np.int64)
+_NO_LAST = (_NO_SPEED, _NO_SPEED, _NO_SPEED, _NO_SPEED, _NO_SLOT)
+_LAST_NAMES = ("last_x", "last_y", "last_P", "last_speed", "last_slot")
+
 
 class GridDistributor:
     """Bilinear distribution of point loads to the nodes of a structured deck grid.
@@ -140,6 +145,7 @@ class EMTLAccumulator:
         self.t0 = float(t0)
         self.n_steps = 0
         self.loads = np.zeros(self.n)
+        self._last = _NO_LAST  # x, y, P, speed, slot of the wheels at the last step (with speeds)
 
     @property
     def emtl_min(self) -> np.ndarray:
@@ -155,6 +161,8 @@ class EMTLAccumulator:
         """Plain-data state (:mod:`cosim.core.state`): steps counted, the loads of the last step, the shared
         counting state (envelope, rainflow stacks, Miner sums, histograms) and the counters' tallies."""
         out = {"n_steps": self.n_steps, "loads": self.loads.copy()}
+        for name, arr in zip(_LAST_NAMES, self._last):
+            out[name] = arr.copy()
         out.update(_state.nest("counting", self.state.get_state()))
         if self.rainflow is not None:
             out["rainflow/n_samples"], out["rainflow/n_turning_points"] = (self.rainflow.n_samples,
@@ -167,6 +175,8 @@ class EMTLAccumulator:
         """Restore :meth:`get_state`."""
         self.n_steps = int(state["n_steps"])
         self.loads = np.asarray(state["loads"]).copy()
+        self._last = tuple(np.asarray(state.get(name, empty), empty.dtype).copy()
+                           for name, empty in zip(_LAST_NAMES, _NO_LAST))
         self.state.set_state(_state.part("counting", state))
         if self.rainflow is not None:
             self.rainflow.n_samples = int(state["rainflow/n_samples"])
@@ -221,7 +231,8 @@ class EMTLAccumulator:
         x, y, P = wheel_loads(result, self._x0, self._y_mid)
         return self.add(x, y, P, t)
 
-    def add_block(self, res, times: np.ndarray) -> np.ndarray:
+    def add_block(self, res, times: np.ndarray, speed: np.ndarray | None = None,
+                  dt: float | None = None) -> np.ndarray:
         """:meth:`add_step` for every step of a :class:`cosim.coupling.integrator.BlockResult`.
 
         Parameters
@@ -230,10 +241,15 @@ class EMTLAccumulator:
             The block (its ``deck_s``, ``deck_y``, ``deck_force`` and ``offsets``).
         times
             (nb,) time of each step [s].
+        speed, dt
+            With the speed of every wheel of the block (``(P,)`` [m/s], as ``res.deck_s``) and the structural
+            step [s], every node is also sampled where a wheel crosses its grid column inside a step (the
+            peak of its share: :func:`cosim.loads.counting_kernel.emtl_block`), for the envelope and the
+            counters; without them the nodes are sampled at the steps only.
 
         Returns
         -------
-        (nb, n_sel) EMTL of the selected nodes after each step [N], negative downward.
+        (nb, n_sel) EMTL of the selected nodes after each step [N], negative downward (at the steps).
         """
         nb = len(times)
         out = np.empty((nb, len(self.selected)))
@@ -245,14 +261,26 @@ class EMTLAccumulator:
         offsets = np.ascontiguousarray(res.offsets[: nb + 1], dtype=np.int64)
         times = np.ascontiguousarray(times, dtype=float)
         counts = np.zeros(nb, np.int64)
-        loads = np.empty(self.n)
+        loads = np.array(self.loads, dtype=float)  # the last step's loads (the crossings interpolate from them)
+        vel = _NO_SPEED if speed is None else np.ascontiguousarray(speed, dtype=float)
+        if vel.size and vel.shape != P.shape:
+            raise ValueError(f"speed has shape {vel.shape}, the block's wheel loads {P.shape}")
+        h = float(dt if dt is not None else (self.dt or 0.0))
+        if vel.size and not h > 0.0:
+            raise ValueError("crossing samples need the structural step dt > 0")
+        slot = (np.ascontiguousarray(res.deck_vehicle, dtype=np.int64) if vel.size else _NO_SLOT)
+        has_prev = self.n_steps > 0
+        px, py, pP, pv, ps = self._last
         b = 0
         while b < nb:  # one compiled call, or a few when the rainflow stack must grow in between
             b1 = _kf.emtl_block(x, y, P, offsets, times, b, self._selected64, out, self._gx, self._gy, loads,
-                                *self.state.kargs, counts)
+                                *self.state.kargs, counts, vel, slot, h, has_prev, px, py, pP, pv, ps)
             self._book_many(counts[b:b1])
             b = b1
         self.loads = loads
+        i0, i1 = int(offsets[nb - 1]), int(offsets[nb])  # the last step's wheels (for the next block's exits)
+        self._last = ((x[i0:i1].copy(), y[i0:i1].copy(), P[i0:i1].copy(), vel[i0:i1].copy(), slot[i0:i1].copy())
+                      if vel.size else _NO_LAST)
         return out
 
     def _book_many(self, rs: np.ndarray) -> None:

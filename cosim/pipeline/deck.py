@@ -42,11 +42,16 @@ class DeckOutputs:
         or None: the envelopes of every node and element then include the residual under the wheels.
     contacts0
         ``(s, y, force)`` of the on-deck contacts at the start (for the correction of the first step).
+    crossings
+        Sample every node's EMTL also where a wheel crosses its grid column inside a step
+        (``output.emtl_sampling = "crossings"``; :meth:`~cosim.loads.emtl.EMTLAccumulator.add_block`).
     """
 
     def __init__(self, writer, modal, nodes: np.ndarray, fatigue: FatigueConfig, dt: float, q0: np.ndarray,
-                 correction=None, contacts0: tuple | None = None) -> None:
+                 correction=None, contacts0: tuple | None = None, crossings: bool = True) -> None:
         self.fatigue = fatigue
+        self.dt = float(dt)
+        self.crossings = bool(crossings)
         self.n_nodes = len(nodes)
         self.envelope = DeckEnvelope(modal, correction=correction)
         self.envelope.add(0.0, q0, contacts0)
@@ -82,7 +87,8 @@ class DeckOutputs:
         """The output sample at t = 0 (no load yet)."""
         self.series.append(np.zeros((1, self.n_nodes)))
 
-    def add_block(self, k0: int, times: np.ndarray, res, due: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    def add_block(self, k0: int, times: np.ndarray, res, due: tuple[np.ndarray, np.ndarray, np.ndarray],
+                  speed: np.ndarray | None = None) -> None:
         """Add a block of structural steps ``k0 ..``.
 
         Parameters
@@ -97,11 +103,19 @@ class DeckOutputs:
             ``(j, k, alpha)`` of the output samples in the block
             (:meth:`~cosim.response.sampling.OutputSampler.due_block`): each sample's EMTL is the linear
             interpolation between steps ``k - 1`` and ``k`` with weight ``alpha`` on step ``k``.
+        speed
+            (nb, nv) speed of every vehicle slot at each step [m/s] (the block's kinematics), for the EMTL's
+            crossing samples; None samples the EMTL at the steps only.
         """
         self.envelope.add_block(times, res.q, res)
         loads = np.empty((len(times) + 1, self.n_nodes))  # EMTL of the selected nodes; row 0: the step before
         loads[0] = self._prev
-        loads[1:] = self.emtl.add_block(res, times)
+        vel = None
+        if self.crossings and speed is not None:
+            nb = len(times)
+            steps = np.repeat(np.arange(nb), np.diff(res.offsets[: nb + 1]))
+            vel = np.asarray(speed)[steps, np.asarray(res.deck_vehicle, np.intp)]
+        loads[1:] = self.emtl.add_block(res, times, vel, self.dt)
         js, ks, al = due
         if len(js):
             r = ks - k0

@@ -230,7 +230,8 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
     nw = max([1] + [t.table.n_wheels for t in integ.types])
     points = np.asarray(scenario.output.points, float).reshape(-1, 2)
     response = ResponseRecorder(writer, modal, inputs.nodes, points, sel, nw, inputs.elements, correction=corr)
-    deck = (DeckOutputs(writer, modal, inputs.nodes, scenario.fatigue, dt, integ.q, corr, contacts0)
+    deck = (DeckOutputs(writer, modal, inputs.nodes, scenario.fatigue, dt, integ.q, corr, contacts0,
+                        crossings=scenario.output.emtl_sampling == "crossings")
             if scenario.output.deck else None)
     sampler = OutputSampler.at_rate(scenario.output.rate, dt)
     zero_forces = np.full((len(sel), nw), np.nan)
@@ -401,7 +402,7 @@ def _block(run: CoupledRun, k: int, bound: EnergyBound, timers: np.ndarray) -> i
     times = (k + np.arange(kb - k + 1)) * dt
     due = run.sampler.due_block(k, kb)
     if run.deck is not None:
-        run.deck.add_block(k, times, res, due)
+        run.deck.add_block(k, times, res, due, kin[:, 2])
     run.response.record_block(integ, k, res, due, rate, times)
     run.wheel_loads.update()
     run.stats.steps_with_load += int(np.count_nonzero(np.diff(res.offsets[: kb - k + 2])))

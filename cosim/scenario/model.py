@@ -443,6 +443,11 @@ class OutputConfig:
     points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories", unit="m")
     deck: bool = opt(True, "deck-wide outputs: envelopes of every node and element, EMTL at every node, fatigue "
                      "(false: only the selected histories; faster)")
+    emtl_sampling: str = opt(
+        "crossings", "when the EMTL of a node is sampled for its envelope and the fatigue counting: 'crossings' "
+        "also where a wheel crosses the node's grid column inside a step, the peak of its share (extremes and "
+        "damage that do not depend on run.dt); 'steps' at the structural steps only (the report's sampling: "
+        "misses each peak by up to v dt / 2 dx of the wheel load)", choices=("crossings", "steps"))
     trajectories: bool = opt(True, "store vehicle trajectories at the traffic step")
     figures: bool = opt(True, "write figures next to the results file")
     flush_interval: float = opt(10.0, "wall time between flushes of the results file: what a killed run loses at most",
