@@ -162,3 +162,11 @@ def test_fatigue_keys_without_deck_outputs_are_reported(caplog) -> None:
         loads_scenario("[output]\ndeck = false\n", source="s.toml")
         loads_scenario("[fatigue]\ncounting = \"passage\"\n", source="s.toml")
     assert not caplog.records
+
+
+def test_a_duration_that_is_not_a_multiple_of_dt_is_refused() -> None:
+    """1.003 s at dt = 2 ms was run as 501 steps (1.002 s) while the summary said 1.003 s."""
+    with pytest.raises(ConfigError) as err:
+        loads_scenario("[run]\nduration = 1.003\ndt = 0.002\n", source="s.toml")
+    assert "run.duration" in str(err.value) and "1.003" in str(err.value) and "501.5 steps" in str(err.value)
+    assert loads_scenario("[run]\nduration = 1.004\ndt = 0.002\n").run.duration == 1.004

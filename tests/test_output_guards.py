@@ -84,6 +84,9 @@ SITE = ROOT / "scenarios" / "site.toml"
 @pytest.mark.parametrize("scenario, sets, key", [
     (SITE, ["run.warmup=10"], "run.warmup"),  # site traffic: the slowest class cannot reach the bridge
     (PROTO, ["traffic.lanes=6"], "traffic.lanes"),  # 6 lanes of 3.66 m on an 18.76 m deck
+    # a beam 10 m wide: the wheels of a fourth lane would load nothing (a truck's EMTL was half its weight)
+    (PROTO, ["bridge.model=beam", "bridge.spans=[25.0]", "bridge.width=10.0", "traffic.lanes=3", "output.nodes=[2]",
+             "output.elements=[2]"], "traffic.lanes"),
     (PROTO, ["output.points=[[500.0, 3.0]]"], "output.points[0]"),  # beyond the 73.7 m deck
     (PROTO, ["bridge.correction_tile=0.1"], "bridge.correction_tile"),  # hundreds of GiB
 ])

@@ -234,7 +234,7 @@ def path_on(scenario: Scenario, mesh) -> RoadPath:
 
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
-    fit on a plate deck, ``output.points`` lie on the deck, the histories of ``output.nodes`` and
+    fit on a plate or beam deck (a wheel off the deck loads nothing), ``output.points`` lie on the deck, the histories of ``output.nodes`` and
     ``output.elements`` fit in memory (:func:`cosim.pipeline.bridge.check_history_memory`), and the tiled
     residual (``bridge.correction_tile``) fits in memory.
 
@@ -245,7 +245,7 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """
     width = float(mesh.grid_y[-1] - mesh.grid_y[0])
     lanes, lane_width = scenario.traffic.lanes, scenario.traffic.lane_width
-    if kind == "plate" and lanes * lane_width > width + 1e-9:
+    if kind in ("plate", "beam") and lanes * lane_width > width + 1e-9:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     gx, gy = mesh.grid_x, mesh.grid_y

@@ -92,6 +92,11 @@ def _cross_checks(sc: Scenario) -> None:
                           f"checkpoints are taken between traffic steps: use 0 (none) or at least traffic.step = "
                           f"{sc.traffic.step:g} s (a checkpoint saves the whole traffic state; every few tens of "
                           f"seconds is usual)")
+    steps = sc.run.duration / sc.run.dt
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        raise ConfigError(src, "run.duration", sc.run.duration,
+                          f"must be a multiple of run.dt = {sc.run.dt} s (it is {steps:.6g} steps; "
+                          f"{round(steps) * sc.run.dt:g} s would be run)")
     warm = sc.run.warmup / sc.traffic.step
     if abs(warm - round(warm)) > 1e-6 * max(1.0, warm):
         raise ConfigError(src, "run.warmup", sc.run.warmup, f"must be a multiple of traffic.step = {sc.traffic.step} s")
