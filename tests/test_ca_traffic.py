@@ -329,3 +329,31 @@ def test_contract_checks_detect_violations(fn, check):
     with pytest.raises(AssertionError):
         check(rec)
     tc.check_s_within_path(rec)  # still on the path: only the targeted property is broken
+
+
+def test_measured_speeds_are_the_automatons_velocities():
+    """The frames' node speeds are the monotone interpolation's (zero next to a standstill); the speeds the
+    traffic is measured by (:func:`measured_speeds`: the recorder's mean speed, compare-traffic) are the
+    automaton's own velocities, from its odometer (cells per update x cell length).  In a jam (75 veh/km/lane)
+    the mean node speed was 27 times too low."""
+    from cosim.traffic.base import measured_speeds
+
+    src = make(3, dataclasses.replace(CONF, density=75.0))
+    src.reset()
+    f0 = src.current
+    odo = [src.model.by_ident()["odo"].astype(float)]  # the automaton runs one update ahead of the frames
+    node, measured, ca = [], [], []
+    for _ in range(60):
+        src.step()
+        f1 = src.current
+        odo.append(src.model.by_ident()["odo"].astype(float))
+        if len(odo) >= 3:
+            measured.append(measured_speeds(src, f0, f1, PATH))
+            ca.append((odo[-2] - odo[-3]) * src.scale / CONF.step)  # the update that ends at f1's instant
+            node.append(f1.speed)
+        f0 = f1
+    meas, vel = np.concatenate(measured), np.concatenate(ca)
+    np.testing.assert_allclose(meas, vel, atol=1e-9)
+    assert meas.mean() > 3.0 * np.concatenate(node).mean()  # stop-and-go: the node slopes are mostly 0
+    plain = type("Plain", (), {})()  # a source with exact frame speeds (SUMO) keeps them
+    np.testing.assert_array_equal(measured_speeds(plain, None, f1, PATH), f1.speed)

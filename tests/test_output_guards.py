@@ -84,9 +84,12 @@ SITE = ROOT / "scenarios" / "site.toml"
 @pytest.mark.parametrize("scenario, sets, key", [
     (SITE, ["run.warmup=10"], "run.warmup"),  # site traffic: the slowest class cannot reach the bridge
     (PROTO, ["traffic.lanes=6"], "traffic.lanes"),  # 6 lanes of 3.66 m on an 18.76 m deck
-    # a beam 10 m wide: the wheels of a fourth lane would load nothing (a truck's EMTL was half its weight)
-    (PROTO, ["bridge.model=beam", "bridge.spans=[25.0]", "bridge.width=10.0", "traffic.lanes=3", "output.nodes=[2]",
+    # a beam 10 m wide: the outer wheels of a fourth lane would load nothing (a truck's EMTL was half its weight)
+    (PROTO, ["bridge.model=beam", "bridge.spans=[25.0]", "bridge.width=10.0", "traffic.lanes=4", "output.nodes=[2]",
              "output.elements=[2]"], "traffic.lanes"),
+    # a listed truck whose offset puts its wheels beyond the prototype's deck edge
+    (PROTO, ["traffic.source=listed", 'traffic.vehicles=[{model="heavy_truck",lane=2,offset=5.5,position=-10.0}]'],
+     "traffic.vehicles[0].offset"),
     (PROTO, ["output.points=[[500.0, 3.0]]"], "output.points[0]"),  # beyond the 73.7 m deck
     (PROTO, ["bridge.correction_tile=0.1"], "bridge.correction_tile"),  # hundreds of GiB
 ])

@@ -148,3 +148,25 @@ def test_interrupt_leaves_a_valid_partial_file(tmp_path, signum: int) -> None:
     cp = read_checkpoint(checkpoint_path(out))  # the stop's own checkpoint: of the step the message names
     # (where the run is when the signal arrives depends on the machine's speed: anywhere in the 600 s)
     assert cp.step == int(m[1]) and cp.time == pytest.approx(float(m[2])) and 0.0 < cp.time < 600.0
+
+
+def test_a_vehicle_that_enters_later_keeps_all_its_wheels(tmp_path) -> None:
+    """The stored tyre forces have a column for every wheel of the stored vehicles, also when none of them is on
+    the road at t = 0 (a listed truck entering at 1 s kept only one of its 6 wheels)."""
+    sc = tmp_path / "s.toml"
+    sc.write_text('[run]\nduration = 2.0\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
+                  '[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
+                  'step = 0.1\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 0.0\nposition = 16.5\nenter = 1.0\n'
+                  '[output]\nfigures = false\ndeck = false\n')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    with h5py.File(out, "r") as f:
+        forces = f["vehicles/contact_force"][...]
+        static = f["wheel_loads/static"][...] if "wheel_loads/static" in f else None
+    assert forces.shape[1:] == (1, 6)
+    on = np.all(np.isfinite(forces[:, 0]), axis=1)
+    assert on.any() and not on[0]  # on the road from t = 1 s only
+    # parked on the beam, which it sets vibrating: its tyre forces swing about its weight
+    assert np.mean(forces[on, 0].sum(axis=1)) == pytest.approx(300.8e3, rel=0.02)
+    if static is not None:
+        assert np.count_nonzero(np.isfinite(static)) >= 6

@@ -30,7 +30,7 @@ from cosim.core.units import HOUR, KMH_PER_MS, PER_KM, G
 from cosim.pipeline.setup import make_source, start_traffic, warmup_steps
 from cosim.response.traffic import class_length, class_mass
 from cosim.scenario.model import Scenario, road_path
-from cosim.traffic.base import TrafficFrame
+from cosim.traffic.base import TrafficFrame, measured_speeds
 from cosim.vehicles.library import CLASS_ORDER
 
 log = logging.getLogger(__name__)
@@ -158,6 +158,7 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
             if k:
                 src.step()
             f = src.current
+            before = prev
             if prev is not None:
                 changes += _lane_changes(prev, f)
                 _crossings(prev, f, path, last_cross, heads)
@@ -166,13 +167,15 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
                 continue
             t = f.time - t0
             times.append(t)
+            v = measured_speeds(src, before, f, path)  # the CA's: distance over time since the last update
+            known = np.isfinite(v)
             for ci, c in enumerate(classes):
-                m = f.cls == ci
+                m = (f.cls == ci) & known
                 if m.any():
-                    speeds[c].append(f.speed[m])
+                    speeds[c].append(v[m])
             gaps.append(_space_gaps(f, path, lengths))
             lane_count += np.bincount(f.lane, minlength=path.lanes)[: path.lanes]
-            lane_sd.extend(_lane_speed_sd(f, path.lanes))
+            lane_sd.extend(_lane_speed_sd(f.lane[known], v[known], path.lanes))
             on = (f.s > 0.0) & (f.s - lengths[f.cls] < path.bridge)
             onb.append(on.sum())
             hvb.append((on & (f.cls == heavy)).sum())
@@ -197,12 +200,12 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
     return sample
 
 
-def _lane_speed_sd(f: TrafficFrame, lanes: int) -> list[float]:
-    """Standard deviation of the speeds of the vehicles in each lane (lanes with two or more) [m/s]:
-    zero when a lane moves as one rigid platoon."""
+def _lane_speed_sd(lane_of: np.ndarray, speed: np.ndarray, lanes: int) -> list[float]:
+    """Standard deviation of the speeds [m/s] of the vehicles (their lanes ``lane_of``) in each lane (lanes
+    with two or more): zero when a lane moves as one rigid platoon."""
     out = []
     for lane in range(lanes):
-        v = f.speed[f.lane == lane]
+        v = speed[lane_of == lane]
         if len(v) >= 2:
             out.append(float(np.std(v)))
     return out

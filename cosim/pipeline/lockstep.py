@@ -227,7 +227,8 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
     traffic = TrafficRecorder(writer, source, t0=t0, trajectories=scenario.output.trajectories)
     traffic.record(source.current)
     sel = _selected_vehicles(scenario, source)
-    nw = max([1] + [t.table.n_wheels for t in integ.types])
+    classes, all_wheels = wheel_load_classes(scenario, source)
+    nw = max([1, _stored_wheels(scenario, source)] + [t.table.n_wheels for t in integ.types])
     points = np.asarray(scenario.output.points, float).reshape(-1, 2)
     response = ResponseRecorder(writer, modal, inputs.nodes, points, sel, nw, inputs.elements, correction=corr)
     deck = (DeckOutputs(writer, modal, inputs.nodes, scenario.fatigue, dt, integ.q, corr, contacts0,
@@ -241,8 +242,7 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
             deck.sample_start()
     response.remember(integ.q, zero_forces, corr0)
     response.step_extremes(np.zeros(1), integ.q[None, :], None if corr0 is None else np.asarray(corr0)[None, :])
-    classes, n_wheels = wheel_load_classes(scenario, source)
-    wheel_loads = WheelLoadRecorder(writer, integ, classes, max(n_wheels, nw))
+    wheel_loads = WheelLoadRecorder(writer, integ, classes, max(nw, all_wheels))
     site = site_outputs(writer, source)
     run = CoupledRun(scenario, inputs, source, writer, integ, fleet, traffic, response, deck, sampler,
                      StepClock.of(scenario, t0), source.step_index, LoopStats(), corr, wheel_loads, site)
@@ -280,6 +280,18 @@ def _resumed(run: CoupledRun, resume: Any) -> CoupledRun:
     log.info("resuming %s from step %d (t = %.3f s of %.3f s) of %s", run.scenario.run.name, cp.step, cp.time,
              run.scenario.run.duration, resume.path)
     return dataclasses.replace(run, resumed=(cp.step, e0, w_max))
+
+
+def _stored_wheels(scenario: Scenario, source: Any) -> int:
+    """The most wheels of a vehicle whose tyre forces can be stored (``/vehicles/contact_force``): of every listed
+    vehicle, else of every class of the source and its record models, on the road at t = 0 or not."""
+    from cosim.vehicles.models import vehicle_model
+
+    if scenario.traffic.source == "listed":
+        return max([1] + [vehicle_model(v).n_wheels for v in scenario.traffic.vehicles])
+    models = [vehicle_model(c) for c in getattr(source, "classes", ())]
+    models += list(getattr(source, "record_models", list)())
+    return max([1] + [vm.n_wheels for vm in models])
 
 
 def wheel_load_classes(scenario: Scenario, source: Any = None) -> tuple[list[str], int]:

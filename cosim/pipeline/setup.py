@@ -232,6 +232,37 @@ def path_on(scenario: Scenario, mesh) -> RoadPath:
     return path
 
 
+def _check_wheels_on_deck(scenario: Scenario, width: float, kind: str) -> None:
+    """ConfigError when wheels would run beside the deck, where they load nothing (a truck then loads the bridge
+    with half its weight): the outer wheels of the outer lanes on a beam's deck width, and every listed vehicle's
+    wheels (lane, ``offset``) on any deck."""
+    from cosim.vehicles.models import vehicle_model
+
+    t = scenario.traffic
+    half = 0.5 * width + 1e-9
+    def centre(lane: int) -> float:  # RoadPath.lane_center
+        return (lane - (t.lanes - 1) / 2.0) * t.lane_width
+
+    if t.source == "listed":
+        for i, v in enumerate(t.vehicles):
+            y = centre(v.lane) + v.offset
+            reach = abs(y) + float(np.max(np.abs(vehicle_model(v).wheel_y), initial=0.0))
+            if reach > half:
+                key, val = (("offset", v.offset) if v.offset else ("lane", v.lane))
+                raise ConfigError(scenario.source, f"traffic.vehicles[{i}].{key}", val,
+                                  f"its wheels reach {reach:.2f} m from the deck's centre line (lane {v.lane} centre "
+                                  f"{centre(v.lane):.2f} m), beyond the {width:.2f} m deck's edge at {0.5 * width:.2f} m: "
+                                  "a wheel off the deck loads nothing")
+    elif kind == "beam":
+        names = list(t.composition) or ["heavy_truck"]
+        track = max(float(np.max(np.abs(vehicle_model(c).wheel_y), initial=0.0)) for c in names)
+        reach = centre(t.lanes - 1) + track
+        if reach > half:
+            raise ConfigError(scenario.source, "traffic.lanes", t.lanes,
+                              f"the outer wheels of the outer lanes run {reach:.2f} m from the deck's centre line, "
+                              f"beyond the {width:.2f} m deck's edge (bridge.width): a wheel off the deck loads nothing")
+
+
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
     fit on a plate or beam deck (a wheel off the deck loads nothing), ``output.points`` lie on the deck, the histories of ``output.nodes`` and
@@ -245,9 +276,10 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """
     width = float(mesh.grid_y[-1] - mesh.grid_y[0])
     lanes, lane_width = scenario.traffic.lanes, scenario.traffic.lane_width
-    if kind in ("plate", "beam") and lanes * lane_width > width + 1e-9:
+    if kind == "plate" and lanes * lane_width > width + 1e-9:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
+    _check_wheels_on_deck(scenario, width, kind)
     gx, gy = mesh.grid_x, mesh.grid_y
     for i, (x, y) in enumerate(np.asarray(scenario.output.points, float).reshape(-1, 2).tolist()):
         if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):

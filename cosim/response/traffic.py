@@ -29,7 +29,13 @@ import numpy as np
 from cosim.core import state as _state
 from cosim.core.units import HOUR, KMH_PER_MS, PER_KM
 from cosim.io import layout as L
-from cosim.traffic.base import TrafficFrame, TrafficSource, frame_of_state, frame_state
+from cosim.traffic.base import (
+    TrafficFrame,
+    TrafficSource,
+    frame_of_state,
+    frame_state,
+    measured_speeds,
+)
 from cosim.vehicles import library
 
 if TYPE_CHECKING:  # the writer (h5py) stays out of the physics packages at run time
@@ -159,8 +165,14 @@ class TrafficRecorder:
         st.count_sum += n
         st.min_count = min(st.min_count, n)
         st.max_count = max(st.max_count, n)
-        st.speed_sum += float(frame.speed.sum())
-        st.speed_n += n
+        v = measured_speeds(self.source, self._prev, frame, self.path)  # (the CA: distance over time)
+        known = np.isfinite(v)
+        if known.all():
+            st.speed_sum += float(v.sum())
+            st.speed_n += n
+        else:
+            st.speed_sum += float(v[known].sum())
+            st.speed_n += int(known.sum())
         if self._prev is not None and n:
             self._count_crossings(self._prev, frame)
         self._prev = frame

@@ -116,6 +116,32 @@ def frame_of_state(state: dict[str, Any]) -> TrafficFrame | None:
                         classes=tuple(json.loads(state["classes"])))
 
 
+def interval_speeds(f0: TrafficFrame | None, f1: TrafficFrame, path: RoadPath) -> np.ndarray:
+    """(n1,) mean speed [m/s] of every vehicle of ``f1`` over the interval since ``f0``: the distance it moved
+    (across the ring's seam on a periodic path) over the time between the frames; NaN for a vehicle that is not
+    in ``f0``, or for all without ``f0``."""
+    out = np.full(len(f1.ids), np.nan)
+    dt = f1.time - f0.time if f0 is not None else 0.0
+    if f0 is None or not dt > 0.0 or not len(f1.ids):
+        return out
+    _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
+    ds = f1.s[i1] - f0.s[i0]
+    if path.periodic:
+        ds = np.mod(ds + 0.5 * path.length, path.length) - 0.5 * path.length
+    out[i1] = ds / dt
+    return out
+
+
+def measured_speeds(source: Any, f0: TrafficFrame | None, f1: TrafficFrame, path: RoadPath) -> np.ndarray:
+    """The speeds [m/s] to measure traffic by at frame ``f1``: the frame's own speeds, or, for a source whose
+    frame speeds are those of an interpolation (``source.interpolated_speeds``: the CA, whose monotone
+    interpolation has zero slope next to any standstill), the mean speeds since ``f0``
+    (:func:`interval_speeds`; NaN where unknown)."""
+    if getattr(source, "interpolated_speeds", False):
+        return interval_speeds(f0, f1, path)
+    return np.asarray(f1.speed, float)
+
+
 KinematicsFn = Callable[[float], np.ndarray]
 """``t -> (3, k)`` front position [m], lateral position [m] and speed [m/s] of ``k`` vehicles at time
 ``t`` [s] (the output array may be reused by the next call)."""

@@ -81,6 +81,10 @@ def _limited_slope(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
 class CATraffic:
     """Cellular-automaton traffic source on a periodic roadway-bridge-roadway path.
 
+    The frames' speeds are the interpolation's (C1, monotone): at an update instant a vehicle that stood in
+    either neighbouring update has speed 0 there.  So the traffic's measured speeds are the distances moved
+    between frames over the time (:data:`interpolated_speeds`, :func:`cosim.traffic.base.measured_speeds`).
+
     Parameters
     ----------
     path
@@ -102,6 +106,9 @@ class CATraffic:
 
     traffic_step: float = 1.0
     classes: tuple[str, ...] = CLASS_ORDER
+
+    interpolated_speeds = True
+    """The frame speeds are the interpolation's node slopes, not the automaton's speeds (class docstring)."""
 
     def __init__(
         self,
