@@ -170,3 +170,30 @@ def test_a_vehicle_that_enters_later_keeps_all_its_wheels(tmp_path) -> None:
     assert np.mean(forces[on, 0].sum(axis=1)) == pytest.approx(300.8e3, rel=0.02)
     if static is not None:
         assert np.count_nonzero(np.isfinite(static)) >= 6
+
+
+@pytest.mark.parametrize("flow, warned", [(3000.0, True), (1000.0, False)])
+def test_an_open_road_that_falls_short_of_its_inflow_says_so(tmp_path, flow: float, warned: bool) -> None:
+    """SUMO's insertion saturates near 1800 veh/h/lane: 3000 asked for reached the bridge as about 1360, silently."""
+    sc = tmp_path / "s.toml"
+    sc.write_text('[run]\nduration = 30.0\nwarmup = 60.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nwidth = 12.0\n'
+                  f'n_modes = 4\n[traffic]\nsource = "sumo"\nboundary = "open"\nflow = {flow}\n'
+                  '[output]\nfigures = false\ndeck = false\n')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    with h5py.File(out, "r") as f:
+        text = str(f.attrs.get("warnings", ""))
+    assert ("traffic.flow = " in text and "saturates" in text) == warned, text
+
+
+def test_modes_without_vertical_bending_are_reported(tmp_path) -> None:
+    """One mode of the prototype is its longitudinal sway: a parked 300 kN truck moved node 1102 by 1.6e-10 m."""
+    out = tmp_path / "r.h5"
+    args = ["-q", "run", str(ROOT / "scenarios" / "prototype.toml"), "-o", str(out), "--no-report", "--no-figures",
+            "--set", "run.duration=0.2", "--set", "bridge.static_correction=false", "--set", "output.deck=false"]
+    assert main([*args, "--set", "bridge.n_modes=1"]) == 0
+    with h5py.File(out, "r") as f:
+        assert "none of the 1 modes kept (longitudinal) is a vertical bending mode" in str(f.attrs["warnings"])
+    assert main([*args, "--set", "bridge.n_modes=5", "--overwrite"]) == 0
+    with h5py.File(out, "r") as f:
+        assert "vertical bending" not in str(f.attrs.get("warnings", ""))

@@ -179,12 +179,28 @@ def finish_run(run: CoupledRun, timers: np.ndarray, t_wall: float) -> dict[str, 
 
 def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
-    time (every deck output is then the static state, and the fatigue is zero); a static correction asked
-    for on a modal-file bridge, which cannot have one (its outputs are modal only)."""
+    time (every deck output is then the static state, and the fatigue is zero); an open road that delivered
+    clearly less than the inflow asked for; modes of which none is a vertical bending mode; a static correction asked for on a modal-file bridge, which cannot
+    have one (its outputs are modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
                    "outputs are the unloaded bridge (check run.warmup, traffic.vehicles enter/position, the flow)")
+    t = run.scenario.traffic
+    if t.source in ("sumo", "ca") and t.boundary == "open" and t.flow:
+        # the inflow asked for against the vehicles counted at the bridge start (Poisson: 3 sigma, and 10 %)
+        counted = float(np.sum(run.traffic.stats.crossings))
+        expected = t.flow * t.lanes * run.scenario.run.duration / 3600.0
+        if expected > 0 and counted < 0.9 * expected and counted < expected - 3.0 * np.sqrt(expected):
+            measured = counted / t.lanes / run.scenario.run.duration * 3600.0
+            out.append(f"traffic.flow = {t.flow:g} veh/h/lane asked for, {measured:.0f} veh/h/lane reached the bridge "
+                       f"({counted:.0f} vehicles against {expected:.0f}): the open road's insertion saturates near "
+                       "1800 veh/h/lane; for busy traffic use the ring (traffic.boundary = \"periodic\", a density)")
+    kinds = tuple(run.inputs.modal.mode_kind)
+    if kinds and "vertical" not in kinds:
+        out.append(f"none of the {len(kinds)} modes kept ({', '.join(sorted(set(kinds)))}) is a vertical bending "
+                   "mode: the modal deck response to the wheel loads is close to zero (raise bridge.n_modes or "
+                   "bridge.max_frequency; `cosim modes` lists the modes)")
     b = run.scenario.bridge
     if b.model == "modal-file" and b.static_correction:
         out.append("bridge.static_correction: a modal-file bridge has no stiffness matrix, so the deck stresses and "
