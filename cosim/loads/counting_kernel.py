@@ -378,6 +378,14 @@ def _crossings(x, y, P, vel, slot, i0, i1, qx, qy, qP, qvel, qslot, j0, j1, h, g
     return npr, ne
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _tally(rc):
+    """A :func:`counters_nodes` return value as (turning points, whether the stack must grow)."""
+    if rc < 0:
+        return -rc - 1, True
+    return rc, False
+
+
 @njit(cache=True, nogil=True)
 def _kink_value(node, a, prev, now, gx, pr, npr):
     """The load of ``node`` at the fraction ``a`` of the step: the linear interpolation of its loads ``prev``
@@ -528,11 +536,9 @@ def emtl_block(x, y, P, offsets, times, b0, selected, sel_out, gx, gy, loads, F,
                         kt[i] = t - (1.0 - a) * h
                         rnd[nr] = i
                         nr += 1
-                    rk = counters_nodes(kv, t, F, B, stack, depth, hr, hp, bins, par, info, rnd, nr, kt)
-                    if rk < 0:
-                        neg = True
-                        rk = -rk - 1
+                    rk, grow = _tally(counters_nodes(kv, t, F, B, stack, depth, hr, hp, bins, par, info, rnd, nr, kt))
                     r += rk
+                    neg = neg or grow
                 for q in range(ne):
                     kcount[np.int64(ev[0, q])] = 0
             nc = 0
@@ -557,11 +563,9 @@ def emtl_block(x, y, P, offsets, times, b0, selected, sel_out, gx, gy, loads, F,
                     stamp[o] = b
                     cand[nc] = o
                     nc += 1
-            rs = counters_nodes(loads, t, F, B, stack, depth, hr, hp, bins, par, info, cand, nc, _NO_T)
-            if rs < 0:
-                neg = True
-                rs = -rs - 1
+            rs, grow = _tally(counters_nodes(loads, t, F, B, stack, depth, hr, hp, bins, par, info, cand, nc, _NO_T))
             r += rs
+            neg = neg or grow
             if neg:
                 r = -(r + 1)
             nlive = 0
