@@ -162,14 +162,13 @@ def test_a_vehicle_that_enters_later_keeps_all_its_wheels(tmp_path) -> None:
     assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
     with h5py.File(out, "r") as f:
         forces = f["vehicles/contact_force"][...]
-        static = f["wheel_loads/static"][...] if "wheel_loads/static" in f else None
+        static = f["wheel_loads/static"][...]
     assert forces.shape[1:] == (1, 6)
     on = np.all(np.isfinite(forces[:, 0]), axis=1)
     assert on.any() and not on[0]  # on the road from t = 1 s only
     # parked on the beam, which it sets vibrating: its tyre forces swing about its weight
     assert np.mean(forces[on, 0].sum(axis=1)) == pytest.approx(300.8e3, rel=0.02)
-    if static is not None:
-        assert np.count_nonzero(np.isfinite(static)) >= 6
+    assert np.count_nonzero(np.isfinite(static)) == 6 and np.nansum(static) == pytest.approx(300.8e3, rel=2e-3)
 
 
 @pytest.mark.parametrize("flow, warned", [(3000.0, True), (1000.0, False)])
