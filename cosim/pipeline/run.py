@@ -180,8 +180,8 @@ def finish_run(run: CoupledRun, timers: np.ndarray, t_wall: float) -> dict[str, 
 def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
     time (every deck output is then the static state, and the fatigue is zero); an open road that delivered
-    clearly less than the inflow asked for; modes of which none is a vertical bending mode; a static correction asked for on a modal-file bridge, which cannot
-    have one (its outputs are modal only)."""
+    clearly less than the inflow asked for; modes of which none is a vertical bending mode; a static correction
+    asked for on a modal-file bridge, which cannot have one (its outputs are modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
