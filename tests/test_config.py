@@ -164,6 +164,22 @@ def test_fatigue_keys_without_deck_outputs_are_reported(caplog) -> None:
     assert not caplog.records
 
 
+@pytest.mark.parametrize("phi0, iri", [(1e-2, 86), (1.28e-3, 31)])
+def test_a_roughness_beyond_any_road_is_reported(caplog, phi0: float, iri: int) -> None:
+    """A numeric road.roughness whose IRI exceeds 20 m/km (1e-2 for 1e-5, say) is named with its IRI. The IRI of
+    phi0 on the default band grows as sqrt(phi0): 15.46 m/km for the report's poor class (3.2e-4), so 4 and
+    31.25 times that phi0 give 31 and 86 m/km."""
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        loads_scenario(f"[road]\nroughness = {phi0}\n", source="s.toml")
+    msgs = [r.message for r in caplog.records]
+    assert len(msgs) == 1 and "s.toml" in msgs[0] and "road.roughness" in msgs[0] and f"IRI of {iri} m/km" in msgs[0]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        for ok in ('"poor"', "3.2e-4", "0.0", "1.6e-3"):  # 1.6e-3: 10.7 m/km on a band of long waves only
+            loads_scenario(f"[road]\nroughness = {ok}\n" + ("n_max = 0.1\n" if ok == "1.6e-3" else ""))
+    assert not caplog.records
+
+
 def test_a_duration_that_is_not_a_multiple_of_dt_is_refused() -> None:
     """1.003 s at dt = 2 ms was run as 501 steps (1.002 s) while the summary said 1.003 s."""
     with pytest.raises(ConfigError) as err:

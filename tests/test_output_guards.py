@@ -92,6 +92,9 @@ SITE = ROOT / "scenarios" / "site.toml"
      "traffic.vehicles[0].offset"),
     (PROTO, ["output.points=[[500.0, 3.0]]"], "output.points[0]"),  # beyond the 73.7 m deck
     (PROTO, ["bridge.correction_tile=0.1"], "bridge.correction_tile"),  # hundreds of GiB
+    # a beam whose lowest mode (4.1 Hz) is above max_frequency: no mode would be kept
+    (PROTO, ["bridge.model=beam", "bridge.spans=[25.0]", "bridge.max_frequency=0.5", "output.nodes=[2]",
+             "output.elements=[2]", "traffic.lanes=2"], "bridge.max_frequency"),
 ])
 def test_validate_refuses_what_run_refuses(tmp_path, capsys, scenario, sets: list[str], key: str) -> None:
     """``cosim validate`` gives the verdict of ``cosim run``, and ``run`` refuses before it writes anything."""

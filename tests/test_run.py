@@ -196,3 +196,26 @@ def test_modes_without_vertical_bending_are_reported(tmp_path) -> None:
     assert main([*args, "--set", "bridge.n_modes=5", "--overwrite"]) == 0
     with h5py.File(out, "r") as f:
         assert "vertical bending" not in str(f.attrs.get("warnings", ""))
+
+
+def test_the_first_sample_holds_the_static_start(tmp_path) -> None:
+    """The t = 0 sample is the static start, not a gap: the stored tyre forces are the coupled static wheel
+    loads (they sum to the truck's weight) and the stored EMTL is the static wheel loads' share of each node
+    (continuous with the next sample). Before, t = 0 held NaN forces
+    and an EMTL of 0, so an external rainflow count saw a spurious half cycle."""
+    sc = tmp_path / "s.toml"
+    sc.write_text('[run]\nduration = 0.2\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
+                  '[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
+                  'step = 0.1\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 0.0\nposition = 16.5\n'
+                  '[output]\nfigures = false\nrate = 500.0\n')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    with h5py.File(out, "r") as f:
+        forces = f["vehicles/contact_force"][...]
+        emtl = f["emtl/nodes"][...]
+    assert np.isfinite(forces[0, 0]).all()
+    assert forces[0, 0].sum() == pytest.approx(300.8e3, rel=2e-3)  # the static equilibrium carries the weight
+    # parked and released in equilibrium: the first step moves the loads by little
+    np.testing.assert_allclose(forces[0, 0], forces[1, 0], rtol=1e-3)
+    assert np.all(emtl[0] <= 0.0) and emtl[0].min() < -1e3
+    np.testing.assert_allclose(emtl[0], emtl[1], rtol=1e-3, atol=1.0)

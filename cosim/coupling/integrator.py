@@ -581,6 +581,34 @@ class CoupledIntegrator:
                  - self.T_c[t][slot, pc] * (self.v[slot, dofs] - zr))
         return StepResult(s[slot, pc][vert], yc[slot, pc][vert], force[vert], slot[vert])
 
+    def rest_forces(self, s_front: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Vertical tyre forces [N, + down] of every vehicle slot in the current state, vehicles at rest,
+        (nv, nc), NaN where a contact is not vertical or not active.
+
+        The forces of every vertical contact, on the deck and off it, as :meth:`deck_contacts` gives them for
+        those on the deck: ``P = G - k (u_d - w - r) - c (u_d' - w')``.  After :meth:`static_solve` they are the
+        static wheel loads of the coupled equilibrium (each vehicle's sum is its weight); they are the tyre
+        forces of the run's first sample (t = 0), which the steps (:attr:`BlockResult.forces`) do not give.
+        """
+        s_front, y = np.asarray(s_front, float), np.asarray(y, float)
+        nv = len(self.vtype)
+        out = np.full((nv, self.nc), np.nan)
+        if not nv:
+            return out
+        r, veh_on, phi = self._static_contacts(s_front, y)
+        t = self.vtype
+        zc, zr = r.copy(), np.zeros_like(r)
+        if len(veh_on):
+            zc[veh_on] += phi @ self.q
+            zr[veh_on] += phi @ self.qd
+        if self.u.shape[1]:  # the tyre's vehicle DOF (moving-force types have none and no tyre spring)
+            rows, dofs = np.arange(nv)[:, None], self.T_dof[t]
+            u_d, v_d = self.u[rows, dofs], self.v[rows, dofs]
+        else:
+            u_d = v_d = np.zeros_like(r)
+        f = self.T_static[t] - self.T_k[t] * (u_d - zc) - self.T_c[t] * (v_d - zr)
+        return np.where(self.T_vert[t] & self.T_active[t], f, np.nan)
+
     # -- one step -----------------------------------------------------------------
     def step(self, s_front: np.ndarray, y: np.ndarray, speed: np.ndarray) -> StepResult:
         """Advance one step to t_{n+1} with the vehicles at their t_{n+1} positions.

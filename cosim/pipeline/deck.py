@@ -67,7 +67,11 @@ class DeckOutputs:
             writer.declare(spec, (n_nodes,))
         for counting in self.emtl.miner_sums():
             writer.declare(L.damage_per_hour_of(counting), (n_nodes,))
-        self._prev = np.zeros(len(nodes))  # EMTL of the selected nodes at the last step
+        # EMTL of the selected nodes at the last step; at the start, of the static wheel loads on the deck
+        self._prev = np.zeros(len(nodes))
+        if contacts0 is not None and len(contacts0[0]):
+            s0, y0, P0 = (np.asarray(a, float) for a in contacts0)  # deck-plan x, y as emtl.wheel_loads
+            self._prev = self.emtl.distribute(s0 + self.emtl._x0, y0 + self.emtl._y_mid, P0)[self.emtl.selected]
 
     def get_state(self) -> dict:
         """Plain-data state (:mod:`cosim.core.state`): the envelope's, the EMTL accumulator's and the EMTL
@@ -84,8 +88,9 @@ class DeckOutputs:
         self.emtl.set_state(_state.part("emtl", state))
 
     def sample_start(self) -> None:
-        """The output sample at t = 0 (no load yet)."""
-        self.series.append(np.zeros((1, self.n_nodes)))
+        """The output sample at t = 0: the EMTL of the static wheel loads on the deck at the start (the
+        counters and the EMTL envelope start with the first step)."""
+        self.series.append(self._prev[None, :])
 
     def add_block(self, k0: int, times: np.ndarray, res, due: tuple[np.ndarray, np.ndarray, np.ndarray],
                   speed: np.ndarray | None = None) -> None:

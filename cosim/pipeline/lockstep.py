@@ -219,11 +219,12 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
     integ.static_solve(*fleet.kinematics(frame)[:2])
     corr, corr_attrs = make_correction(scenario, modal, inputs.nodes, inputs.elements)
     writer.set_attrs(L.BRIDGE, **corr_attrs)
-    contacts0 = corr0 = None  # the contacts of the first sample and their residual at the selected outputs
-    if corr is not None:
-        st0 = integ.deck_contacts(*fleet.kinematics(frame)[:2])
-        contacts0 = (st0.deck_s, st0.deck_y, st0.deck_force)
-        corr0 = corr.selected_of(*contacts0, np.array([0, len(st0.deck_s)], np.int64))[0] if corr.n_sel else None
+    # the contacts of the first sample (t = 0, the static start), their residual at the selected outputs
+    st0 = integ.deck_contacts(*fleet.kinematics(frame)[:2])
+    contacts0 = (st0.deck_s, st0.deck_y, st0.deck_force)
+    corr0 = None
+    if corr is not None and corr.n_sel:
+        corr0 = corr.selected_of(*contacts0, np.array([0, len(st0.deck_s)], np.int64))[0]
     traffic = TrafficRecorder(writer, source, t0=t0, trajectories=scenario.output.trajectories)
     traffic.record(source.current)
     sel = _selected_vehicles(scenario, source)
@@ -235,12 +236,12 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
                         crossings=scenario.output.emtl_sampling == "crossings")
             if scenario.output.deck else None)
     sampler = OutputSampler.at_rate(scenario.output.rate, dt)
-    zero_forces = np.full((len(sel), nw), np.nan)
+    forces0 = response.block_forces(integ, integ.rest_forces(*fleet.kinematics(frame)[:2])[None], np.zeros(1))[0]
     for _j, _alpha in sampler.due(0):
-        response.sample(0.0, integ.q, zero_forces, 1.0, corr0)
+        response.sample(0.0, integ.q, forces0, 1.0, corr0)
         if deck is not None:
             deck.sample_start()
-    response.remember(integ.q, zero_forces, corr0)
+    response.remember(integ.q, forces0, corr0)
     response.step_extremes(np.zeros(1), integ.q[None, :], None if corr0 is None else np.asarray(corr0)[None, :])
     wheel_loads = WheelLoadRecorder(writer, integ, classes, max(nw, all_wheels))
     site = site_outputs(writer, source)

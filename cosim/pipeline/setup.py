@@ -350,6 +350,23 @@ def validate_outputs(scenario: Scenario) -> None:
         from cosim.traffic.site import check_warmup
 
         check_warmup(scenario)
+    check_max_frequency(scenario)
+
+
+def check_max_frequency(scenario: Scenario) -> None:
+    """ConfigError when ``bridge.max_frequency`` lies below every mode of the bridge, where the modes are cheap
+    to have: a beam or a plate (solved in about a second), a modal file, or modes already in the cache.  The
+    prototype's modes, not yet solved, are not solved for this (minutes); ``cosim run`` checks them."""
+    from cosim.pipeline import bridge as br
+
+    b = scenario.bridge
+    if b.max_frequency is None:
+        return
+    cached = b.cache and (br.cache_dir() / f"{b.model}-{br.cache_key(b)[:20]}.h5").exists()
+    if b.model in ("beam", "plate", "modal-file") or cached:
+        br.modal_model_from_config(b, scenario.base_dir)  # raises the ConfigError of run (_no_modes_below)
+    else:
+        log.info("bridge.max_frequency = %g Hz: checked against the modes when the run solves them", b.max_frequency)
 
 
 def make_source(scenario: Scenario, path: RoadPath | None = None) -> TrafficSource:
