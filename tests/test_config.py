@@ -180,6 +180,19 @@ def test_a_roughness_beyond_any_road_is_reported(caplog, phi0: float, iri: int) 
     assert not caplog.records
 
 
+def test_keys_that_listed_traffic_ignores_are_reported(caplog) -> None:
+    listed = '[traffic]\nsource = "listed"\n{}[[traffic.vehicles]]\nmodel = "heavy_truck"\n'
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        loads_scenario(listed.format('boundary = "periodic"\ndensity = 40.0\n'), source="s.toml")
+    msgs = [r.message for r in caplog.records]
+    assert len(msgs) == 1 and "s.toml" in msgs[0] and "traffic.boundary, traffic.density have no effect" in msgs[0]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+        loads_scenario(listed.format(""), source="s.toml")
+        loads_scenario('[traffic]\nsource = "sumo"\ndensity = 40.0\n', source="s.toml")
+    assert not caplog.records
+
+
 def test_a_duration_that_is_not_a_multiple_of_dt_is_refused() -> None:
     """1.003 s at dt = 2 ms was run as 501 steps (1.002 s) while the summary said 1.003 s."""
     with pytest.raises(ConfigError) as err:

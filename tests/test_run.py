@@ -219,3 +219,31 @@ def test_the_first_sample_holds_the_static_start(tmp_path) -> None:
     np.testing.assert_allclose(forces[0, 0], forces[1, 0], rtol=1e-3)
     assert np.all(emtl[0] <= 0.0) and emtl[0].min() < -1e3
     np.testing.assert_allclose(emtl[0], emtl[1], rtol=1e-3, atol=1.0)
+
+
+def test_an_open_road_empty_at_the_start_stores_the_first_of_each_class(tmp_path) -> None:
+    """On an open road that is empty at t = 0 (a night, no warm-up), the stored tyre forces are those of the
+    first vehicle of each class to come (before, none were stored): ``/vehicles/ids`` names it, as the traffic
+    table's first vehicle of its class, and its forces are there from the first step after it enters, summing
+    to its weight (no roughness: the dynamic share is small)."""
+    sc = tmp_path / "s.toml"
+    sc.write_text('[run]\nduration = 30.0\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
+                  '[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "sumo"\nboundary = "open"\n'
+                  'flow = 1200.0\nlanes = 1\ncomposition = {car = 0.5, heavy_truck = 0.5}\n'
+                  '[output]\nfigures = false\ndeck = false\n')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    with h5py.File(out, "r") as f:
+        ids = f["vehicles/ids"][...]
+        forces = f["vehicles/contact_force"][...]
+        t = f["time"][...]
+        table = f["traffic/vehicles"][...]
+    cls = np.array([c.decode() for c in table["class"]])
+    first = {c: int(table["id"][cls == c][np.argmin(table["t_enter"][cls == c])]) for c in ("car", "heavy_truck")}
+    assert sorted(ids.tolist()) == sorted(first.values())
+    for j, vid in enumerate(ids.tolist()):
+        row = table[table["id"] == vid][0]
+        on = np.isfinite(forces[:, j]).any(axis=1)
+        assert not on[0] and on.any()
+        assert t[on][0] == pytest.approx(row["t_enter"], abs=0.1 + 1e-9)  # from the traffic step it entered at
+        assert np.nanmean(np.nansum(forces[on, j], axis=1)) == pytest.approx(row["mass"] * 9.81, rel=0.02)

@@ -450,7 +450,9 @@ HISTORY_EXTREMES = (HIST_DISP_MIN, HIST_DISP_MAX, HIST_DISP_MIN_TIME, HIST_DISP_
 """The exact per-step extremes of the selected nodes and elements (:class:`cosim.response.recorders.ResponseRecorder`)."""
 
 VEHICLE_IDS = Dataset("vehicles/ids", "-", ("v",), ("vehicle",), "i8",
-                      "ids of the vehicles with tyre forces (every listed vehicle, else the first of each class)")
+                      "ids of the vehicles with tyre forces (every listed vehicle, else the first of each class on "
+                      "the road at t = 0; on an open road, of a class with none there, the first to enter; -1 while "
+                      "none of its class has come)")
 CONTACT_FORCE = Dataset("vehicles/contact_force", "N", ("nt", "v", "w"), ("time", "vehicle", "wheel"), "f8",
                         "vertical tyre force per wheel (w: most wheels of a stored vehicle), + downward; NaN while "
                         "the vehicle is not on the path and for the wheels a vehicle does not have",

@@ -227,11 +227,12 @@ def start_coupled(scenario: Scenario, inputs: RunInputs, source: TrafficSource, 
         corr0 = corr.selected_of(*contacts0, np.array([0, len(st0.deck_s)], np.int64))[0]
     traffic = TrafficRecorder(writer, source, t0=t0, trajectories=scenario.output.trajectories)
     traffic.record(source.current)
-    sel = _selected_vehicles(scenario, source)
+    sel, sel_cls = _selected_vehicles(scenario, source)
     classes, all_wheels = wheel_load_classes(scenario, source)
     nw = max([1, _stored_wheels(scenario, source)] + [t.table.n_wheels for t in integ.types])
     points = np.asarray(scenario.output.points, float).reshape(-1, 2)
-    response = ResponseRecorder(writer, modal, inputs.nodes, points, sel, nw, inputs.elements, correction=corr)
+    response = ResponseRecorder(writer, modal, inputs.nodes, points, sel, nw, inputs.elements, correction=corr,
+                                vehicle_classes=sel_cls)
     deck = (DeckOutputs(writer, modal, inputs.nodes, scenario.fatigue, dt, integ.q, corr, contacts0,
                         crossings=scenario.output.emtl_sampling == "crossings")
             if scenario.output.deck else None)
@@ -395,6 +396,7 @@ def _block(run: CoupledRun, k: int, bound: EnergyBound, timers: np.ndarray) -> i
         run.traffic.record(source.current)
     frame = source.frame_at(clock.traffic_time(k))  # vehicles enter and leave here, at the block's first step
     fleet.sync(frame)
+    run.response.adopt(frame)
     kb = clock.block_end(k)
     fast = fast_kinematics(source, frame, fleet.rows, clock.traffic_time(kb)) if kb > k else None
     if fast is None:

@@ -111,15 +111,33 @@ def _bridge_datasets(writer, modal, scenario: Scenario) -> None:
     writer.set_attrs(L.BRIDGE, kind=modal.kind, source=modal.source, n_modes=modal.n_modes)
 
 
-def _selected_vehicles(scenario: Scenario, source: TrafficSource) -> np.ndarray:
-    """Vehicles whose contact forces are stored: every listed vehicle, else the first of each class."""
+def _selected_vehicles(scenario: Scenario, source: TrafficSource) -> tuple[np.ndarray, np.ndarray]:
+    """Vehicles whose contact forces are stored, ``(ids, class codes)``: every listed vehicle, else one of each
+    class, the first on the road at t = 0.
+
+    On an open road (``traffic.boundary = "open"``, site traffic) a class that can come (a share above 0, a class
+    of the site's counts) but has no vehicle on the road at t = 0 gets id -1: the recorder takes the first of its
+    vehicles to enter (:meth:`~cosim.response.recorders.ResponseRecorder.adopt`).  Before, a night-time road
+    that was empty at t = 0 stored no tyre forces at all.  A ring's vehicles are all there at t = 0.
+    """
     if scenario.traffic.source == "listed":
-        return np.arange(len(scenario.traffic.vehicles), dtype=np.int64)
+        ids = np.arange(len(scenario.traffic.vehicles), dtype=np.int64)
+        return ids, np.full(len(ids), -1, np.int64)
     frame = source.frame_at(source.time)
-    out = []
-    for c in np.unique(frame.cls):
-        out.append(int(frame.ids[frame.cls == c].min()))
-    return np.array(sorted(out), np.int64)
+    first = {int(c): int(frame.ids[frame.cls == c].min()) for c in np.unique(frame.cls)}
+    t = scenario.traffic
+    if t.source == "site":
+        names = list(getattr(source, "site_classes", ()))
+    elif t.boundary == "open":
+        names = [n for n, share in t.composition.items() if share > 0.0]
+    else:
+        names = []
+    for n in names:
+        if n in frame.classes:
+            first.setdefault(frame.classes.index(n), -1)
+    pairs = sorted(first.items(), key=lambda cv: (cv[1] < 0, cv[1], cv[0]))  # present ones by id, then pending
+    return (np.array([v for _, v in pairs], np.int64).reshape(-1),
+            np.array([c for c, _ in pairs], np.int64).reshape(-1))
 
 
 def road_profile(road: RoadConfig, path: RoadPath, rng: np.random.Generator,
@@ -138,12 +156,6 @@ def road_profile(road: RoadConfig, path: RoadPath, rng: np.random.Generator,
                              tracks=road.tracks, label=label)
 
 
-IRI_IMPLAUSIBLE: float = 20.0
-"""IRI [m/km] above which a measured profile is reported as implausible (a very poor paved road is 8-12 m/km,
-Sayers, Gillespie & Paterson, World Bank Technical Paper 46, 1986, Fig. 1; millimetres read as metres give
-thousands)."""
-
-
 def road_iri(road: RoadProfile, path: RoadPath, dx: float = 0.05) -> tuple[float, float]:
     """IRI [m/km] of the left and right wheel tracks of ``road`` over the path (Golden Car, ASTM E1926,
     :func:`cosim.road.iri.iri`), sampled every ``dx`` [m] from the start of the approach road to the end of
@@ -158,7 +170,7 @@ def road_iri(road: RoadProfile, path: RoadPath, dx: float = 0.05) -> tuple[float
 def road_attrs(scenario: Scenario, road: RoadProfile | None, path: RoadPath, lengths: list[float]) -> dict[str, Any]:
     """The ``/road`` attributes (:data:`cosim.io.layout.ROAD`): profile, phi0, IRI of both tracks and the IRI
     Eq. 6a implies, the footprint."""
-    from cosim.road.iri import implied_iri_of_phi0
+    from cosim.road.iri import IRI_IMPLAUSIBLE, implied_iri_of_phi0
 
     if road is None:
         return {}
@@ -263,6 +275,22 @@ def _check_wheels_on_deck(scenario: Scenario, width: float, kind: str) -> None:
                               f"beyond the {width:.2f} m deck's edge (bridge.width): a wheel off the deck loads nothing")
 
 
+def _check_listed_overlap(scenario: Scenario, path: RoadPath) -> None:
+    """ConfigError when two listed vehicles in one lane overlap during the run (stacked, or one driving through
+    the other: listed vehicles keep their speeds; :func:`cosim.traffic.listed.first_overlap`)."""
+    from cosim.traffic.listed import first_overlap
+
+    hit = first_overlap(scenario.traffic.vehicles, path, scenario.run.duration)
+    if hit is None:
+        return
+    i, j, t, s = hit
+    vi, vj = scenario.traffic.vehicles[i], scenario.traffic.vehicles[j]
+    raise ConfigError(scenario.source, f"traffic.vehicles[{j}]", f"{vj.model} in lane {vj.lane} at {vj.speed:g} m/s",
+                      f"overlaps traffic.vehicles[{i}] ({vi.model} in lane {vi.lane} at {vi.speed:g} m/s) from "
+                      f"t = {t:.2f} s, at {s:.1f} m from the bridge start: listed vehicles keep their speeds and "
+                      "drive through each other; give them other lanes, positions, enter times or speeds")
+
+
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
     fit on a plate or beam deck (a wheel off the deck loads nothing), ``output.points`` lie on the deck, the histories of ``output.nodes`` and
@@ -280,6 +308,8 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     _check_wheels_on_deck(scenario, width, kind)
+    if scenario.traffic.source == "listed":
+        _check_listed_overlap(scenario, path_on(scenario, mesh))
     gx, gy = mesh.grid_x, mesh.grid_y
     for i, (x, y) in enumerate(np.asarray(scenario.output.points, float).reshape(-1, 2).tolist()):
         if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):

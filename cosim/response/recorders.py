@@ -33,7 +33,8 @@ class ResponseRecorder:
     points
         (p, 2) deck points [m] with histories (deck coordinates).
     vehicles
-        Vehicle ids whose contact forces are stored.
+        Vehicle ids whose contact forces are stored; -1: the first vehicle of the class ``vehicle_classes``
+        names that enters later (:meth:`adopt`).
     n_wheels
         Largest number of wheels of a stored vehicle.
     correction
@@ -41,10 +42,14 @@ class ResponseRecorder:
         ``elements`` (:func:`cosim.pipeline.correction.selected_rows`): their histories get the exact
         residual of the truncated modes under the wheels of each step.  None: modal only.  Point
         histories (``points``) stay modal.
+    vehicle_classes
+        Class code of each entry of ``vehicles`` (:attr:`~cosim.traffic.base.TrafficFrame.cls`; needed for
+        the entries -1).
     """
 
     def __init__(self, writer, modal, nodes: np.ndarray, points: np.ndarray, vehicles: np.ndarray,
-                 n_wheels: int, elements: np.ndarray = np.zeros(0, np.int64), correction=None) -> None:
+                 n_wheels: int, elements: np.ndarray = np.zeros(0, np.int64), correction=None,
+                 vehicle_classes: np.ndarray | None = None) -> None:
         self.modal = modal
         m = modal.n_modes
         self.time = writer.series(L.TIME, ())
@@ -68,7 +73,11 @@ class ResponseRecorder:
         writer.array(L.HISTORY_ELEMENT_IDS, np.asarray(elements, np.int64))
         self.elem_S = np.asarray(modal.stress)[self.elem_idx]  # (e, 2, 3, m)
         self.stress = writer.series(L.ELEMENT_STRESS, (len(elements), 2, 3))
-        self.veh_ids = np.asarray(vehicles, np.int64)
+        self.veh_ids = np.array(vehicles, np.int64).reshape(-1)
+        self.veh_cls = (np.full(len(self.veh_ids), -1, np.int64) if vehicle_classes is None
+                        else np.array(vehicle_classes, np.int64).reshape(-1))
+        self._writer = writer
+        writer.declare(L.VEHICLE_IDS, (len(self.veh_ids),))  # rewritten when a vehicle is adopted (streaming)
         writer.array(L.VEHICLE_IDS, self.veh_ids)
         self.n_wheels = n_wheels
         self.force = writer.series(L.CONTACT_FORCE, (len(self.veh_ids), n_wheels))
@@ -89,7 +98,7 @@ class ResponseRecorder:
         for spec in L.HISTORY_EXTREMES:  # filled at the end (:meth:`write_extremes`)
             writer.declare(spec, (len(nodes), 3) if spec.shape == ("n", "3") else (ne, 2, 3))
 
-    _STATE = ("_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "node_lo", "node_hi",
+    _STATE = ("veh_ids", "_q_prev", "_f_prev", "_c_prev", "_nbuf", "_buf_q", "_buf_t", "_buf_f", "_buf_c", "node_lo", "node_hi",
               "node_lo_t", "node_hi_t", "elem_lo", "elem_hi", "elem_lo_t", "elem_hi_t")
 
     def get_state(self) -> dict:
@@ -102,6 +111,25 @@ class ResponseRecorder:
         """Restore :meth:`get_state` (the slots of the stored vehicles are looked up again)."""
         _state.apply(self, state, self._STATE)
         self._slots_of = None
+        self._writer.array(L.VEHICLE_IDS, self.veh_ids)  # the vehicles adopted before the checkpoint
+
+    def adopt(self, frame) -> None:
+        """Take, for each stored-vehicle entry still -1, the first vehicle of its class in ``frame`` (the
+        traffic frame the fleet was just synced to): its tyre forces are stored from now on, and
+        ``/vehicles/ids`` names it."""
+        pending = np.flatnonzero(self.veh_ids < 0)
+        if not len(pending) or not len(frame):
+            return
+        changed = False
+        for i in pending.tolist():
+            c = self.veh_cls[i]
+            of_c = frame.ids[frame.cls == c] if c >= 0 else frame.ids[:0]
+            if len(of_c):
+                self.veh_ids[i] = int(of_c.min())
+                changed = True
+        if changed:
+            self._slots_of = None
+            self._writer.array(L.VEHICLE_IDS, self.veh_ids)
 
     def _map_slots(self, integ: CoupledIntegrator) -> None:
         """Rows of the stored vehicles among the integrator's slots (refreshed when the fleet changes)."""

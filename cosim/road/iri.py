@@ -50,6 +50,13 @@ IRI_INIT_LENGTH: float = 11.0
 """Length over which the initial slope is taken (0.5 s at 80 km/h) [m]."""
 
 
+IRI_IMPLAUSIBLE: float = 20.0
+"""IRI [m/km] above which a road is reported as implausible: a measured profile (millimetres read as metres give
+thousands) or a ``road.roughness`` number (a typo such as 1e-2 for 1e-5).  A very poor paved road is 8-12 m/km
+and 16-20 m/km a rough unpaved one (Sayers, Gillespie & Paterson, World Bank Technical Paper 46, 1986, Fig. 1);
+the ``road.iri`` key has the same bound."""
+
+
 def golden_car_matrices() -> tuple[np.ndarray, np.ndarray]:
     """State matrix A (4, 4) [1/s] and input vector B (4,) [1/s] of the Golden Car (slope units)."""
     k1, k2, mu, c = GOLDEN_CAR_K1, GOLDEN_CAR_K2, GOLDEN_CAR_MU, GOLDEN_CAR_C

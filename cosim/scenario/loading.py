@@ -72,29 +72,30 @@ def scenario_from_dict(
         log.warning("%s: output.deck = false: the fatigue analysis needs the deck-wide EMTL and is not done; the "
                     "[fatigue] keys (%s) have no effect", source or "<scenario>", ", ".join(sorted(fatigue)))
     _implausible_roughness(scenario, source)
+    if isinstance(traffic, dict) and scenario.traffic.source == "listed":
+        unused = sorted(k for k in ("boundary", "density", "flow", "arrivals", "composition") if k in traffic)
+        if unused:
+            log.warning("%s: traffic.source = \"listed\" runs the [[traffic.vehicles]] on the open road; traffic.%s "
+                        "%s no effect", source or "<scenario>", ", traffic.".join(unused),
+                        "has" if len(unused) == 1 else "have")
     return dataclasses.replace(scenario, text=text or scenario.to_toml())
-
-
-IRI_PLAUSIBLE = 20.0
-"""Largest IRI [m/km] of a road (the ``road.iri`` key's bound; 16-20 m/km is a rough unpaved road, Sayers et al.
-1986, World Bank Technical Paper 46): a ``road.roughness`` number above it gets a warning."""
 
 
 def _implausible_roughness(sc: Scenario, source) -> None:
     """Warn when a numeric ``road.roughness`` is rougher than any road: its IRI (the golden car on the PSD of
-    Eq. 5 over the band, :func:`cosim.road.iri.iri_of_psd`) above :data:`IRI_PLAUSIBLE`.  A typo such as
-    ``1e-2`` for ``1e-5`` then shows before the run, not as wheels flying off the road."""
+    Eq. 5 over the band, :func:`cosim.road.iri.iri_of_psd`) above :data:`cosim.road.iri.IRI_IMPLAUSIBLE`.
+    A typo such as ``1e-2`` for ``1e-5`` then shows before the run, not as wheels flying off the road."""
     phi0 = sc.road.roughness
     if not isinstance(phi0, float) or not phi0 > 0.0:
         return
-    from cosim.road.iri import iri_of_psd
+    from cosim.road.iri import IRI_IMPLAUSIBLE, iri_of_psd
     from cosim.road.roughness import psd
 
     iri = iri_of_psd(lambda n: psd(n, phi0), sc.road.n_min, sc.road.n_max)
-    if iri > IRI_PLAUSIBLE:
+    if iri > IRI_IMPLAUSIBLE:
         log.warning("%s: road.roughness = %g m^3/cycle is an IRI of %.0f m/km, rougher than any road (above %g m/km; "
                     "the report's \"poor\" class is 3.2e-4, IRI 15 m/km): check the value", source or "<scenario>",
-                    phi0, iri, IRI_PLAUSIBLE)
+                    phi0, iri, IRI_IMPLAUSIBLE)
 
 
 def _cross_checks(sc: Scenario) -> None:

@@ -34,6 +34,56 @@ def _front_overhang(model: str) -> tuple[float, float]:
     return float(np.min(vm.wheel_x)), float(vm.length)
 
 
+def first_overlap(vehicles: tuple[ListedVehicle, ...], path: RoadPath,
+                  t_end: float) -> tuple[int, int, float, float] | None:
+    """The first two listed vehicles whose bodies overlap while both are on the path before ``t_end``:
+    ``(i, j, t, s)`` with the time [s from the start of the recorded run] and the front position of ``i`` [m],
+    or None.
+
+    Listed vehicles do not interact (each keeps its speed), so a faster one behind a slower one in the same lane
+    drives through it, and two given the same place are stacked.  Vehicle ``k`` covers ``[f_k - L_k, f_k]``
+    (front bumper ``f_k(t)``, linear in t, and length ``L_k``) from ``enter_k`` until its rear leaves the path;
+    two of them in the same lane (centre lines closer than the path's lane width) overlap when ``-L_j < f_i - f_j < L_i``
+    at some time both exist.  Point loads (``moving_force``, ``sprung_mass``: no length) are not checked.
+    """
+    geo = [_front_overhang(v.model) for v in vehicles]
+    out = None
+    for i, vi in enumerate(vehicles):
+        for j in range(i + 1, len(vehicles)):
+            vj = vehicles[j]
+            Li, Lj = geo[i][1], geo[j][1]
+            if Li <= 0.0 and Lj <= 0.0:
+                continue
+            yi, yj = float(path.lane_center(vi.lane)) + vi.offset, float(path.lane_center(vj.lane)) + vj.offset
+            if abs(yi - yj) >= path.lane_width - 1e-9:
+                continue
+
+            def front(v, g, t):
+                return v.position + g[0] + v.speed * (t - v.enter)
+
+            def leaves(v, g):  # the rear past the path's end
+                return v.enter + (path.s_max + g[1] - v.position - g[0]) / v.speed if v.speed > 0 else np.inf
+
+            ta = max(vi.enter, vj.enter)
+            tb = min(t_end, leaves(vi, geo[i]), leaves(vj, geo[j]))
+            if tb < ta:
+                continue
+            da = front(vi, geo[i], ta) - front(vj, geo[j], ta)
+            db = front(vi, geo[i], tb) - front(vj, geo[j], tb)
+            lo, hi = -Lj + 1e-9, Li - 1e-9
+            if max(da, db) <= lo or min(da, db) >= hi:
+                continue
+            # the first time the gap d(t) is inside (lo, hi): d linear from da at ta to db at tb
+            if lo < da < hi or da == db:
+                t = ta
+            else:
+                edge = lo if da <= lo else hi
+                t = ta + (edge - da) / (db - da) * (tb - ta)
+            if out is None or t < out[2]:
+                out = (i, j, float(t), float(front(vi, geo[i], t)))
+    return out
+
+
 @dataclass
 class ListedTraffic:
     """A :class:`~cosim.traffic.base.TrafficSource` of explicitly listed vehicles.

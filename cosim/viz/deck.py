@@ -387,7 +387,8 @@ def contact_force_history(res: Results, out: Path) -> Path | None:
     cid, ccls = L.VEHICLE_TABLE.column("id"), L.VEHICLE_TABLE.column("class")
     if v is not None and ccls in (v.dtype.names or ()):
         cls = {int(i): (c.decode() if isinstance(c, bytes) else str(c)) for i, c in zip(v[cid], v[ccls])}
-    labels = [f"vehicle {i}" + (f" ({cls[i]})" if i in cls else "") for i in ids.tolist()]
+    labels = [f"vehicle {i}" + (f" ({cls[i]})" if i in cls else "") if i >= 0 else "(none of its class came)"
+              for i in ids.tolist()]
     labels += [f"vehicle #{k}" for k in range(len(labels), total.shape[1])]
     return _history_figure(res.history_time(), total, labels, out,
                            "Total vertical tyre force of the selected vehicles (sum over the wheels, + down)",
