@@ -170,6 +170,29 @@ def test_contact_force_figure_sums_the_present_wheels(tmp_path, monkeypatch) -> 
     assert seen["labels"] == ["vehicle 0 (heavy_truck)", "vehicle 1 (car)"] and seen["unit"] == "N"
 
 
+def test_a_history_figure_of_many_columns_shows_the_largest(tmp_path, monkeypatch) -> None:
+    """Of 1800 columns the figure draws the 12 with the largest peak magnitude, in their order, and says so."""
+    from matplotlib.axes import Axes
+
+    drawn, plot = [], Axes.plot
+
+    def spy(self, x, y, **kw):
+        drawn.append((np.asarray(y), kw["label"]))
+        return plot(self, x, y, **kw)
+
+    monkeypatch.setattr(Axes, "plot", spy)
+    t = np.linspace(0.0, 1.0, 50)
+    k = np.arange(1800)
+    peak = np.where(k % 150 == 7, 10.0 + k / 1800.0, 1.0)  # columns 7, 157, ..., 1657: the 12 largest
+    y = np.sin(np.pi * t)[:, None] * peak[None, :] * np.where(k % 2, -1.0, 1.0)[None, :]
+    y[3, 0] = np.nan
+    out = plots_deck._history_figure(t, y, [f"c{i}" for i in k], tmp_path / "h.png", "Many", "load", "N")
+    assert out.exists()
+    assert [lab for _, lab in drawn] == [f"c{i}" for i in range(7, 1800, 150)]
+    assert len(drawn) == plots_deck.MAX_HISTORY_LINES == 12
+    assert np.nanmax(np.abs(drawn[-1][0])) == pytest.approx(10.0 + 1657 / 1800.0, rel=1e-2)  # unscaled (N)
+
+
 def test_html_is_self_contained_with_every_section(full) -> None:
     syn, files, page = full
     text = page.read_text(encoding="utf-8")

@@ -293,9 +293,22 @@ def _ids(a) -> np.ndarray:
     return np.zeros(0, int) if a is None else np.asarray(a).astype(int).ravel()
 
 
+MAX_HISTORY_LINES = 12
+"""Most lines of a history figure (:func:`_history_figure`)."""
+
+
 def _history_figure(t: np.ndarray, y: np.ndarray, labels: list[str], out: Path, title: str, ylabel: str,
                     unit: str) -> Path:
-    """One line per column of ``y`` (nt, k) against ``t``; save."""
+    """One line per column of ``y`` (nt, k) against ``t``; save.  Of more than :data:`MAX_HISTORY_LINES` columns
+    the figure shows those with the largest peak magnitude, and its title says so (1824 node lines and their
+    legend took minutes to draw, and could not be read)."""
+    k_all = y.shape[1]
+    if k_all > MAX_HISTORY_LINES:
+        with np.errstate(all="ignore"):
+            peak = np.nan_to_num(np.nanmax(np.abs(y), axis=0, initial=0.0), nan=0.0)
+        keep = np.sort(np.argsort(-peak, kind="stable")[:MAX_HISTORY_LINES])
+        y, labels = y[:, keep], [labels[i] for i in keep.tolist()]
+        title = f"{title}: the {MAX_HISTORY_LINES} of {k_all} with the largest peaks"
     f, u = engineering_scale(y, unit)
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax = fig.subplots()
