@@ -48,6 +48,20 @@ ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core (module docstring); before numpy loads OpenBLAS
 
 
+
+def _cpu_name() -> str:
+    """The processor's model name (``/proc/cpuinfo``; the platform's name elsewhere)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
 def _rss_mb() -> float:
     """Resident set size of this process [MiB]."""
     with open("/proc/self/statm") as f:
@@ -144,6 +158,8 @@ def main() -> None:
     from cosim import numerics
 
     print(f"backend: {numerics.check_backend()}, OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    print(f"machine: {_cpu_name()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} "
+          "(figures compare only on the same machine)")
     with tempfile.TemporaryDirectory(prefix="cosim-bench-") as tmp:
         if args.keep is not None:
             args.keep.mkdir(parents=True, exist_ok=True)

@@ -219,3 +219,34 @@ def test_parked_vehicle_settles_to_static_deflection() -> None:
     w = phi_mid @ integ.q
     assert w == pytest.approx(w_modal, rel=1e-4)
     assert w == pytest.approx(w_beam, rel=2e-3)
+
+
+def test_rest_forces_after_the_static_start(beam) -> None:
+    """The tyre forces of the static start (the run's t = 0 sample): each vehicle's vertical tyre forces sum to its
+    weight, on the bridge and off it; on the bridge they are those :meth:`deck_contacts` gives; and the first step
+    from rest changes them by little (the start is an equilibrium)."""
+    truck = ListedVehicle(model="heavy_truck", speed=0.0, position=12.0)
+    car = ListedVehicle(model="car", speed=0.0, position=-3.0)  # on the approach road
+    vehicles = [truck, car]
+    path = RoadPath(approach=10.0, bridge=float(beam.mesh.grid_x[-1]), exit=10.0, lanes=1, lane_width=3.66,
+                    periodic=False)
+    src = ListedTraffic(path, tuple(vehicles), 0.01)
+    integ = CoupledIntegrator(beam.omega, beam.damping, 2e-3, DeckContact(beam, path, None))
+    fleet = Fleet(integ, lambda vid, c: (f"v{vid}", lambda: vehicle_model(vehicles[vid])))
+    frame = src.frame_at(0.0)
+    fleet.sync(frame)
+    s, y, _ = fleet.kinematics(frame)
+    integ.static_solve(s, y)
+    F = integ.rest_forces(s, y)
+    for slot, vid in enumerate(integ.ids.tolist()):
+        vm = vehicle_model(vehicles[vid])
+        assert np.nansum(F[slot]) == pytest.approx(vm.mass * G, rel=1e-9)
+        assert np.count_nonzero(np.isfinite(F[slot])) == vm.n_wheels
+    deck = integ.deck_contacts(s, y)
+    truck_slot = int(np.flatnonzero(integ.ids == 0)[0])
+    on = np.sort(deck.deck_force[deck.deck_vehicle == truck_slot])
+    np.testing.assert_allclose(on, np.sort(F[truck_slot][np.isfinite(F[truck_slot])]), rtol=1e-12)
+    frame = src.frame_at(2e-3)
+    fleet.sync(frame)
+    integ.step(*fleet.kinematics(frame))
+    np.testing.assert_allclose(integ.contact_forces(np.arange(integ.count)), F, rtol=1e-3)

@@ -214,7 +214,7 @@ def test_the_first_sample_holds_the_static_start(tmp_path) -> None:
         forces = f["vehicles/contact_force"][...]
         emtl = f["emtl/nodes"][...]
     assert np.isfinite(forces[0, 0]).all()
-    assert forces[0, 0].sum() == pytest.approx(300.8e3, rel=2e-3)  # the static equilibrium carries the weight
+    assert forces[0, 0].sum() == pytest.approx(30676.0 * 9.80665, rel=1e-9)  # the static equilibrium carries the weight
     # parked and released in equilibrium: the first step moves the loads by little
     np.testing.assert_allclose(forces[0, 0], forces[1, 0], rtol=1e-3)
     assert np.all(emtl[0] <= 0.0) and emtl[0].min() < -1e3
