@@ -1,4 +1,4 @@
-"""Listed vehicles that would overlap (stacked, or one driving through another) are refused before the run.
+"""Listed vehicles that overlap (stacked, or one driving through another) are reported before and after the run.
 
 Listed vehicles keep their speeds and do not interact, so the check is the kinematics of constant speeds:
 the times are computed here by hand from the vehicles' lengths and checked against
@@ -41,6 +41,7 @@ def test_vehicles_that_never_meet() -> None:
     assert first_overlap((_v(lane=0), _v(lane=1)), PATH, 60.0) is None  # side by side in two lanes
     forces = tuple(ListedVehicle(model="moving_force", weight=1e5) for _ in range(2))  # point loads may coincide
     assert first_overlap(forces, PATH, 60.0) is None
+    assert first_overlap((forces[0], _v(position=0.0)), PATH, 60.0) is None  # a force has no body to overlap
     # the first leaves the path (rear past the exit road's end) before the second arrives there
     late = _v(position=-60.0, speed=25.0, enter=(PATH.s_max + TRUCK + 60.0) / 25.0 + 1.0)
     assert first_overlap((_v(position=-60.0, speed=25.0), late), PATH, 60.0) is None
@@ -57,16 +58,26 @@ def test_stacked_and_parked() -> None:
     assert first_overlap((truck, _v(position=0.0, speed=10.0, enter=3.0)), PATH, 60.0)[2] == pytest.approx(3.0)
 
 
-def test_run_and_validate_refuse_overlapping_listed_vehicles(tmp_path, capsys) -> None:
+def test_run_and_validate_report_overlapping_listed_vehicles(tmp_path, caplog) -> None:
+    """A warning, not an error (the loads superpose; verification cases stack forces on purpose): in the log of
+    ``validate`` and ``run`` and in the run's warnings (the summary line, the report)."""
+    import h5py
+
     sc = tmp_path / "s.toml"
     sc.write_text('[run]\nduration = 10.0\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
                   '[road]\nroughness = "none"\napproach_length = 60.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
                   '[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 20.0\nposition = 0.0\n'
                   '[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 25.0\nposition = -30.0\n'
-                  '[output]\nfigures = false\n')
-    for cmd in (["validate", str(sc)], ["-q", "run", str(sc), "-o", str(tmp_path / "r.h5"), "--no-report"]):
-        assert main(cmd) == 2
-        err = capsys.readouterr().err
-        assert "traffic.vehicles[1]" in err and "traffic.vehicles[0]" in err and str(sc) in err
-        assert f"t = {(30.0 - TRUCK) / 5.0:.2f} s" in err
-    assert not (tmp_path / "r.h5").exists()
+                  '[output]\nfigures = false\ndeck = false\n')
+    when = f"t = {(30.0 - TRUCK) / 5.0:.2f} s"
+    out = tmp_path / "r.h5"
+    for cmd in (["validate", str(sc)], ["-q", "run", str(sc), "-o", str(out), "--no-report"]):
+        caplog.clear()
+        with caplog.at_level("WARNING"):
+            assert main(cmd) == 0
+        msgs = [r.getMessage() for r in caplog.records if "drive through each other" in r.getMessage()]
+        assert msgs and str(sc) in msgs[0] and "traffic.vehicles[1]" in msgs[0] and "traffic.vehicles[0]" in msgs[0]
+        assert when in msgs[0]
+    with h5py.File(out, "r") as f:
+        warnings = str(f.attrs["warnings"])
+    assert "drive through each other" in warnings and when in warnings

@@ -29,6 +29,7 @@ from cosim.pipeline.checkpoint import checkpoint_path, open_resume, remove_check
 from cosim.pipeline.lockstep import CoupledRun, run_lockstep, start_coupled
 from cosim.pipeline.setup import (
     companion_outputs,
+    listed_overlap_warning,
     make_source,
     open_results,
     prepare,
@@ -180,8 +181,9 @@ def finish_run(run: CoupledRun, timers: np.ndarray, t_wall: float) -> dict[str, 
 def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
     time (every deck output is then the static state, and the fatigue is zero); an open road that delivered
-    clearly less than the inflow asked for; modes of which none is a vertical bending mode; a static correction
-    asked for on a modal-file bridge, which cannot have one (its outputs are modal only)."""
+    clearly less than the inflow asked for; modes of which none is a vertical bending mode; listed vehicles that
+    drive through each other; a static correction asked for on a modal-file bridge, which cannot have one (its
+    outputs are modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
@@ -201,6 +203,9 @@ def run_warnings(run: CoupledRun) -> list[str]:
         out.append(f"none of the {len(kinds)} modes kept ({', '.join(sorted(set(kinds)))}) is a vertical bending "
                    "mode: the modal deck response to the wheel loads is close to zero (raise bridge.n_modes or "
                    "bridge.max_frequency; `cosim modes` lists the modes)")
+    overlap = listed_overlap_warning(run.scenario, run.inputs.path)
+    if overlap:
+        out.append(overlap)
     b = run.scenario.bridge
     if b.model == "modal-file" and b.static_correction:
         out.append("bridge.static_correction: a modal-file bridge has no stiffness matrix, so the deck stresses and "

@@ -275,20 +275,24 @@ def _check_wheels_on_deck(scenario: Scenario, width: float, kind: str) -> None:
                               f"beyond the {width:.2f} m deck's edge (bridge.width): a wheel off the deck loads nothing")
 
 
-def _check_listed_overlap(scenario: Scenario, path: RoadPath) -> None:
-    """ConfigError when two listed vehicles in one lane overlap during the run (stacked, or one driving through
-    the other: listed vehicles keep their speeds; :func:`cosim.traffic.listed.first_overlap`)."""
+def listed_overlap_warning(scenario: Scenario, path: RoadPath) -> str | None:
+    """The warning for two listed vehicles in one lane whose bodies overlap during the run (stacked, or one driving
+    through the other: listed vehicles keep their speeds; :func:`cosim.traffic.listed.first_overlap`), or None.
+
+    A warning, not an error: the model stays linear superposition of independent vehicles, which verification
+    cases use on purpose; a study of real traffic should not have them."""
+    if scenario.traffic.source != "listed":
+        return None
     from cosim.traffic.listed import first_overlap
 
     hit = first_overlap(scenario.traffic.vehicles, path, scenario.run.duration)
     if hit is None:
-        return
+        return None
     i, j, t, s = hit
     vi, vj = scenario.traffic.vehicles[i], scenario.traffic.vehicles[j]
-    raise ConfigError(scenario.source, f"traffic.vehicles[{j}]", f"{vj.model} in lane {vj.lane} at {vj.speed:g} m/s",
-                      f"overlaps traffic.vehicles[{i}] ({vi.model} in lane {vi.lane} at {vi.speed:g} m/s) from "
-                      f"t = {t:.2f} s, at {s:.1f} m from the bridge start: listed vehicles keep their speeds and "
-                      "drive through each other; give them other lanes, positions, enter times or speeds")
+    return (f"traffic.vehicles[{j}] ({vj.model} in lane {vj.lane} at {vj.speed:g} m/s) overlaps traffic.vehicles[{i}] "
+            f"({vi.model} in lane {vi.lane} at {vi.speed:g} m/s) from t = {t:.2f} s, {s:.1f} m from the bridge start: "
+            "listed vehicles keep their speeds and drive through each other (the loads superpose)")
 
 
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
@@ -308,8 +312,9 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     _check_wheels_on_deck(scenario, width, kind)
-    if scenario.traffic.source == "listed":
-        _check_listed_overlap(scenario, path_on(scenario, mesh))
+    overlap = listed_overlap_warning(scenario, path_on(scenario, mesh))
+    if overlap:
+        log.warning("%s: %s", scenario.source or "<scenario>", overlap)
     gx, gy = mesh.grid_x, mesh.grid_y
     for i, (x, y) in enumerate(np.asarray(scenario.output.points, float).reshape(-1, 2).tolist()):
         if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):

@@ -44,7 +44,8 @@ def first_overlap(vehicles: tuple[ListedVehicle, ...], path: RoadPath,
     drives through it, and two given the same place are stacked.  Vehicle ``k`` covers ``[f_k - L_k, f_k]``
     (front bumper ``f_k(t)``, linear in t, and length ``L_k``) from ``enter_k`` until its rear leaves the path;
     two of them in the same lane (centre lines closer than the path's lane width) overlap when ``-L_j < f_i - f_j < L_i``
-    at some time both exist.  Point loads (``moving_force``, ``sprung_mass``: no length) are not checked.
+    at some time both exist.  Point loads (``moving_force``, ``sprung_mass``: no length) have no body and are not
+    checked.
     """
     geo = [_front_overhang(v.model) for v in vehicles]
     out = None
@@ -52,7 +53,7 @@ def first_overlap(vehicles: tuple[ListedVehicle, ...], path: RoadPath,
         for j in range(i + 1, len(vehicles)):
             vj = vehicles[j]
             Li, Lj = geo[i][1], geo[j][1]
-            if Li <= 0.0 and Lj <= 0.0:
+            if Li <= 0.0 or Lj <= 0.0:
                 continue
             yi, yj = float(path.lane_center(vi.lane)) + vi.offset, float(path.lane_center(vj.lane)) + vj.offset
             if abs(yi - yj) >= path.lane_width - 1e-9:
