@@ -667,7 +667,8 @@ JSON-ready summary).
 
 * SI units. Every dataset has a `units` attribute; a compound table has one JSON object mapping column to
   unit. `-` marks a dimensionless number, an id, a count or text.
-* Time t = 0 is the end of the traffic warm-up.
+* Time t = 0 is the end of the traffic warm-up. Its sample is the static start: the bridge and the vehicles then on
+  the road in their coupled static equilibrium (tyre forces, EMTL and responses of the static wheel loads).
 * Shapes: `m` modes, `N` deck nodes, `E` deck elements, `nx` x `ny` the deck grid; `n`, `e`, `p`, `v` the
   nodes, elements, points and vehicles with histories, `w` wheels; `nt` output samples (`output.rate`), `ntt`
   traffic steps, `nc` vehicle classes, `nveh` vehicles seen, `nrow` trajectory rows.
