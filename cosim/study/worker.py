@@ -37,6 +37,8 @@ _RUN_LOCK = threading.Lock()
 _COMPONENTS = {"vertical": 0, "lateral": 1, "torsional": 2}
 _SURFACES = {"top": 0, "bottom": 1}
 _STRESSES = {"sigma_xx": 0, "sigma_yy": 1, "tau_xy": 2}
+#: ``source`` of :func:`cosim.io.summary.node_extremes` rows that hold the exact extremes over every step.
+_EXACT = "every step"
 
 
 def _abs_max(lo: np.ndarray, hi: np.ndarray) -> float:
@@ -53,8 +55,11 @@ def tabulate(path: str | Path, names: tuple[str, ...] | list[str]) -> dict[str, 
     names
         Result names (:data:`cosim.study.spec.SCALAR_RESULTS`, ``node.ID.COMPONENT`` = max |value| at
         a deck node [m] or [rad], ``element.ID.SURFACE.COMPONENT`` = max |stress| [Pa]).  Node and
-        element extremes come from the deck envelopes (every structural step) when the file has
-        them, else from the stored histories (report Table 4.1).
+        element extremes are those of the run's report (report Table 4.1,
+        :func:`cosim.io.summary.node_extremes`): at the nodes and elements with histories the exact
+        extremes over every structural step (``/nodes/displacement_min`` ...: the modes plus the full
+        residual), elsewhere the deck envelopes (every step, the residual cut off at
+        ``bridge.correction_radius``), else the stored histories.
 
     Returns
     -------
@@ -88,17 +93,22 @@ def tabulate(path: str | Path, names: tuple[str, ...] | list[str]) -> dict[str, 
                 v = (fat or {}).get(name, math.nan)
             elif name.startswith("node."):
                 _, nid, comp = name.split(".")
-                v = _node_extreme(r, int(nid), _COMPONENTS[comp])
+                node_rows = S.node_extremes(r) if node_rows is None else node_rows
+                row = next((row for row in node_rows if row["id"] == int(nid)), None)
+                v = row.get(comp, math.nan) if row is not None and row.get("source") == _EXACT else None
                 if v is None:
-                    node_rows = S.node_extremes(r) if node_rows is None else node_rows
-                    v = next((row.get(comp, math.nan) for row in node_rows if row["id"] == int(nid)), math.nan)
+                    v = _node_extreme(r, int(nid), _COMPONENTS[comp])
+                if v is None:
+                    v = row.get(comp, math.nan) if row is not None else math.nan
             elif name.startswith("element."):
                 _, eid, surf, comp = name.split(".")
-                v = _element_extreme(r, int(eid), _SURFACES[surf], _STRESSES[comp])
+                elem_rows = S.element_extremes(r) if elem_rows is None else elem_rows
+                row = next((row for row in elem_rows if row["id"] == int(eid) and row["surface"] == surf), None)
+                v = row.get(comp, math.nan) if row is not None and row.get("source") == _EXACT else None
                 if v is None:
-                    elem_rows = S.element_extremes(r) if elem_rows is None else elem_rows
-                    v = next((row.get(comp, math.nan) for row in elem_rows
-                              if row["id"] == int(eid) and row["surface"] == surf), math.nan)
+                    v = _element_extreme(r, int(eid), _SURFACES[surf], _STRESSES[comp])
+                if v is None:
+                    v = row.get(comp, math.nan) if row is not None else math.nan
             out[name] = float(v) if v is not None else math.nan
         out["realtime_factor"] = float(a.get("realtime_factor", math.nan))
         out["wall_time_s"] = float(a.get("wall_time_s", math.nan))
