@@ -269,7 +269,8 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
                 print(f"study {study.name}: {len(study.runs)} runs, {skipped} complete already, "
                       f"{len(todo)} to run on {n_workers} Dask workers"
                       + (f"; dashboard {dashboard}" if dashboard else ""), flush=True)
-                rows_now, failed_now = _submit_all(client, study, todo, retries, progress, skipped, tqdm)
+                rows_now, failed_now = _submit_all(client, study, todo, retries, progress, skipped, tqdm,
+                                                   overwrite)
                 rows.update(rows_now)
             finally:
                 client.close()
@@ -289,7 +290,8 @@ def run_study(study: Study, workers: int | None = None, scheduler: str | None = 
                         files, dashboard)
 
 
-def _submit_all(client, study: Study, todo: list[StudyRun], retries: int, progress: bool, skipped: int, tqdm) -> tuple[dict[int, dict[str, Any]], int]:
+def _submit_all(client, study: Study, todo: list[StudyRun], retries: int, progress: bool, skipped: int, tqdm,
+                overwrite: bool = False) -> tuple[dict[int, dict[str, Any]], int]:
     from distributed import as_completed
 
     from cosim.study.worker import run_task
@@ -299,8 +301,9 @@ def _submit_all(client, study: Study, todo: list[StudyRun], retries: int, progre
     futures = {}
     for run in todo:
         path = study.run_path(run).resolve()
-        # run_study decided what runs: a complete file only when asked, an incomplete one always
-        fut = client.submit(run_task, run.key, run.text, source, str(path), True, tuple(study.tabulate),
+        # run_study decided what runs: a complete file only when asked (overwrite), an incomplete one always,
+        # from the checkpoint of an earlier, killed attempt unless overwrite
+        fut = client.submit(run_task, run.key, run.text, source, str(path), overwrite, tuple(study.tabulate),
                             key=f"cosim-run-{run.index}-{run.key}-{token}", pure=False, retries=retries)
         futures[fut] = run
     rows: dict[int, dict[str, Any]] = {}

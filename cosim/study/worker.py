@@ -152,7 +152,23 @@ def _run_or_resume(sc, out: Path, overwrite: bool, run_simulation) -> Path:
     if not overwrite and part.exists():  # this study's own interrupted run (no usable checkpoint): started again
         log.warning("replacing %s: an interrupted run of this study that cannot be resumed", part.name)
         part.unlink()
-    return run_simulation(sc, output=out, overwrite=overwrite, progress=False, figures=False, report=False)
+    # an incomplete results file of this run (unreadable, or not marked complete) is replaced; a complete one
+    # only with overwrite
+    return run_simulation(sc, output=out, overwrite=overwrite or _incomplete(out), progress=False, figures=False,
+                          report=False)
+
+
+def _incomplete(path: Path) -> bool:
+    """``path`` exists and is not a complete results file (unreadable, or its ``complete`` attribute false)."""
+    import h5py
+
+    if not path.exists():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            return not bool(f.attrs.get("complete", False))
+    except OSError:
+        return True
 
 
 def run_task(key: str, text: str, source: str | None, output: str, overwrite: bool,
@@ -170,7 +186,8 @@ def run_task(key: str, text: str, source: str | None, output: str, overwrite: bo
     output
         The run's results file.
     overwrite
-        Replace a complete results file.
+        Replace a complete results file and start from scratch (``cosim study --overwrite``); without it
+        the checkpoint of an earlier, killed attempt of the run is resumed and an incomplete file replaced.
     names
         Results to tabulate (:func:`tabulate`).
 
