@@ -21,6 +21,7 @@ Exit codes: 0 success, 1 a run failed, 2 bad input (scenario, options, environme
 from __future__ import annotations
 
 import argparse
+import errno
 import logging
 import sys
 from pathlib import Path
@@ -238,6 +239,10 @@ def _check_environment() -> None:
     numerics.check_backend()
 
 
+#: errno of an output that cannot be written: permission denied, operation not permitted, read-only file system.
+_UNWRITABLE = (errno.EACCES, errno.EPERM, errno.EROFS)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``cosim`` console script."""
     from cosim.io.writer import OutputExistsError
@@ -261,6 +266,13 @@ def main(argv: list[str] | None = None) -> int:
     except CosimError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:
+        if exc.errno not in _UNWRITABLE:
+            raise
+        # an output that cannot be written (permissions, a read-only file system): the path and why, no traceback
+        where = f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc)
+        print(f"cosim: error: cannot write: {where}", file=sys.stderr)
+        return 2
     except SystemError as exc:  # an interrupt inside a compiled kernel's call back into Python
         interrupt = interrupt_in(exc)
         if interrupt is None:

@@ -9,6 +9,8 @@ file before any work), :func:`prepare` (modes, road, output selection; bad input
 from __future__ import annotations
 
 import logging
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -478,14 +480,14 @@ def results_path(scenario: Scenario, output: Path | str | None, overwrite: bool,
     Refused when it exists, when the partial file of an interrupted run of it exists (it may be resumed), or
     when one of the files the run writes next to it exists (``companions``: the report and the figures
     folder of :func:`companion_outputs`), unless ``overwrite``; and when it cannot be written at all (a
-    folder of that name, a parent that cannot be created).
+    folder of that name, a parent that cannot be created, a folder that cannot be written).
 
     Raises
     ------
     OutputExistsError
         Something that would be replaced exists and ``overwrite`` is false.
     ConfigError
-        The path is a folder, or its folder cannot be created.
+        The path is a folder, or its folder cannot be created or written.
     """
     from cosim.io.writer import OutputExistsError, partial_path
     from cosim.pipeline.checkpoint import checkpoint_path
@@ -498,6 +500,13 @@ def results_path(scenario: Scenario, output: Path | str | None, overwrite: bool,
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(source, key, str(out), f"its folder cannot be created ({exc.strerror or exc})") from None
+    try:  # a folder that exists but cannot be written (permissions, a read-only file system): say so now
+        fd, probe = tempfile.mkstemp(prefix=".cosim-write-check-", dir=out.parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(source, key, str(out), f"its folder {out.parent} cannot be written "
+                                                 f"({exc.strerror or exc})") from None
     if overwrite:
         return out
     if out.exists():

@@ -562,6 +562,9 @@ def run_report(path: str | Path, out_dir: str | Path | None = None) -> int:
         print(f"cosim: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
+        if exc.filename is not None and Path(exc.filename) != p:  # the page or a figure, not the results file
+            print(f"cosim: error: cannot write the report: {exc.filename}: {exc.strerror}", file=sys.stderr)
+            return 2
         print(f"cosim: error: cannot read {p}: {exc}", file=sys.stderr)
         return 1
     print(f"report: {page}" + ("" if complete else "  (run NOT COMPLETE)"))
