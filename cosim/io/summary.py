@@ -14,6 +14,7 @@ Example
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -135,24 +136,30 @@ def fatigue_summary(res: Results) -> dict[str, Any] | None:
         return None
     fa = res.fatigue_attrs
     out: dict[str, Any] = {k: fa.get(k) for k in L.FATIGUE.names}
-    finite = np.where(np.isfinite(d), d, -np.inf)
-    i = int(np.argmax(finite))
-    out["max_damage_per_hour"] = float(d[i])
     nid = res.node_ids
-    out["max_damage_node"] = int(nid[i]) if nid is not None and nid.size == d.size else i + 1
-    xyz = res.node_xyz
-    if xyz is not None and xyz.shape[0] == d.size:
-        out["max_damage_x"], out["max_damage_y"] = float(xyz[i, 0]), float(xyz[i, 1])
+    # a killed run's damage and life are NaN (written at the end): no value, and no node to name
+    out["max_damage_per_hour"] = math.nan
+    if np.isfinite(d).any():
+        i = int(np.argmax(np.where(np.isfinite(d), d, -np.inf)))
+        out["max_damage_per_hour"] = float(d[i])
+        out["max_damage_node"] = int(nid[i]) if nid is not None and nid.size == d.size else i + 1
+        xyz = res.node_xyz
+        if xyz is not None and xyz.shape[0] == d.size:
+            out["max_damage_x"], out["max_damage_y"] = float(xyz[i, 0]), float(xyz[i, 1])
     life = res.life_years
     if life is not None and life.size:
-        lf = np.where(np.isfinite(life), life, np.inf)
-        j = int(np.argmin(lf))
-        out["min_life_years"] = float(life[j])
-        out["min_life_node"] = int(nid[j]) if nid is not None and nid.size == life.size else j + 1
+        out["min_life_years"] = math.nan
+        if np.isfinite(life).any():
+            j = int(np.argmin(np.where(np.isfinite(life), life, np.inf)))
+            out["min_life_years"] = float(life[j])
+            out["min_life_node"] = int(nid[j]) if nid is not None and nid.size == life.size else j + 1
+        elif not np.isnan(life).all():  # no damage anywhere: every life is infinite, none is the shortest
+            out["min_life_years"] = math.inf
     for counting in L.COUNTINGS:
         a = res.damage_per_hour_counting(counting)
         if a is not None and a.size:
-            out[f"max_damage_per_hour_{counting}"] = float(np.nanmax(a))
+            ok = ~np.isnan(a)
+            out[f"max_damage_per_hour_{counting}"] = float(np.max(a[ok])) if ok.any() else math.nan
     return out
 
 
