@@ -109,8 +109,11 @@ def study_html(folder: Path, manifest: dict[str, Any], rows: list[dict[str, Any]
     pivots = (_pivot(manifest, rows, "extreme_emtl", "Extreme EMTL over the deck (report Table 4.2)")
               + _pivot(manifest, rows, "max_damage_per_hour",
                        "Largest hourly fatigue damage factor over the deck (report Table 4.3)"))
-    figs = "".join(_img(f, FIGURE_CAPTIONS.get(f.name, f.stem.replace("_", " "))) for f in figures) or \
-        '<p class="missing">no figures (no complete run)</p>'
+    figs = "".join(_img(f, FIGURE_CAPTIONS.get(f.name, f.stem.replace("_", " "))) for f in figures) or (
+        '<p class="missing">no figures (no complete run)</p>' if not done else
+        '<p class="missing">no figures: a study\'s figures show its tabulated results against road.roughness, '
+        "traffic.density or its first axis other than run.seed; this study has no such axis or nothing tabulated "
+        "to draw</p>")
     tab = list(manifest["tabulate"])
     header = ["run", *[a["key"] for a in manifest["axes"]], "seed", "status", "wall [s]", "RTF",
               *[f"{t} [{manifest.get('units', {}).get(t, '')}]" for t in tab], "file"]
