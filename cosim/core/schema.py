@@ -19,6 +19,7 @@ dataclasses (TOML sub-tables and arrays of tables).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -40,6 +41,7 @@ def opt(
     max_open: bool = False,
     choices: tuple[Any, ...] | None = None,
     factory: Any = None,
+    finite: bool = True,
 ) -> Any:
     """A dataclass field with documentation and validation metadata.
 
@@ -57,6 +59,8 @@ def opt(
         Allowed values for a string (or any) key.
     factory
         Default factory, for mutable defaults.
+    finite
+        Refuse an infinite number (``inf``); false where ``inf`` means something (no cut-off).
     """
     metadata = {
         "doc": doc,
@@ -66,6 +70,7 @@ def opt(
         "min_open": min_open,
         "max_open": max_open,
         "choices": choices,
+        "finite": finite,
     }
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=metadata)
@@ -160,6 +165,8 @@ def _check_range(meta: typing.Mapping[str, Any], value: Any, key: str, source: A
         allowed = ", ".join(repr(c) for c in choices)
         raise ConfigError(source, key, value, f"must be one of {allowed}")
     if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if meta.get("finite", True) and value in (math.inf, -math.inf):
+            raise ConfigError(source, key, value, "must be a finite number")
         lo, hi = meta.get("min"), meta.get("max")
         if lo is not None:
             bad = value <= lo if meta.get("min_open") else value < lo

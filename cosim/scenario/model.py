@@ -77,7 +77,7 @@ class BridgeConfig:
                                   "(residual flexibility) to every deck output; needs an FE model (not modal-file)")
     correction_radius: float = opt(DEFAULT_RADIUS, "static correction of the deck-wide envelopes: residual kept within "
                                    "this distance of the loaded element (inf: no cut-off); stored histories are exact",
-                                   unit="m", min=0.0, min_open=True)
+                                   unit="m", min=0.0, min_open=True, finite=False)
     correction_rank: int = opt(0, "static correction of the deck-wide envelopes: residual modes (rank of the far "
                                "field beyond correction_radius, randomized SVD; 0: none, the residual is cut off)",
                                unit="1", min=0, max=1000)
