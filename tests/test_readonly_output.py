@@ -61,7 +61,8 @@ def readonly(tmp_path) -> Path:
         yield ro
         ro.chmod(0o755)
         return
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "none", str(ro)], capture_output=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=64k", "none", str(ro)], capture_output=True,
+                          check=False)
     if done.returncode != 0:
         pytest.skip(f"root without a read-only folder to test with: {done.stderr.decode().strip()}")
     try:
