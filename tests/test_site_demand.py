@@ -274,3 +274,27 @@ def test_fit_window_takes_whole_intervals_only(site) -> None:
     # replay compares with the records of the window only
     ref = wim_reference(site, ("heavy_truck",), "replay", 7 * 3600.0, 8 * 3600.0)
     assert ref and all(7 * 3600.0 <= r.time < 8 * 3600.0 for r in ref)
+
+
+def test_replay_of_records_outside_the_window_is_reported(tmp_path, caplog) -> None:
+    """A WIM file of other hours than the run: the replay runs the records of the window (here none) and says
+    that the counts had heavy vehicles there (a record at 00:23 and a run at 07:00 ran none, silently)."""
+    lines = (SITE / "wim.csv").read_text().splitlines(keepends=True)
+    head = [ln for ln in lines if ln.startswith("#") or ln.startswith("id,")]
+    night = [ln for ln in lines if ln[:1].isdigit() and ln.split(",")[1] < "03:00"]  # records before 03:00 only
+    (tmp_path / "wim.csv").write_text("".join(head + night))
+    site = load_site(SITE / "counts.csv", 3, speeds=SITE / "speeds.csv", wim=tmp_path / "wim.csv")
+    t0, t1 = 7 * 3600.0 - 120.0, 8 * 3600.0
+    arrivals = _arrivals(site, t0, t1, np.random.default_rng(0))
+    wim = [c for c in site.counts.by_model_class().classes if c in site.class_map.wim_classes]
+    counted = sum(sum(1 for t in ts if t0 <= t < t1) for (_, cls), ts in arrivals.items() if cls in wim)
+    with caplog.at_level("WARNING", logger="cosim.site.demand"):
+        plan = D.plan(site, arrivals, t0, t1, 375.0, np.random.default_rng(1), trucks="replay")
+    assert not [v for v in plan.vehicles if v.record >= 0]
+    msgs = [r.getMessage() for r in caplog.records]
+    assert len(msgs) == 1 and "0 WIM records" in msgs[0] and "06:58-08:00" in msgs[0] and f"against {counted} " in msgs[0]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cosim.site.demand"):  # the whole day's records: no warning
+        D.plan(load_site(SITE / "counts.csv", 3, speeds=SITE / "speeds.csv", wim=SITE / "wim.csv"), arrivals, t0, t1,
+               375.0, np.random.default_rng(1), trucks="replay")
+    assert not caplog.records

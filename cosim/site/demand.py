@@ -301,6 +301,7 @@ def plan(site: SiteData, arrivals: Mapping[tuple[int, str], Sequence[float]], t0
     if wim_classes:
         assert fleet is not None
         if trucks == "replay":
+            replayed = 0
             for k in sorted(range(len(fleet.records)), key=lambda i: (fleet.records[i].time, i)):
                 r = fleet.records[k]
                 if model_class(r, site.class_map) not in wim_classes or not (t0 <= r.time < t_end):
@@ -309,6 +310,8 @@ def plan(site: SiteData, arrivals: Mapping[tuple[int, str], Sequence[float]], t0
                 if dep >= 0.0:
                     vehicles.append(PlannedVehicle(f"wim.{k}", model_class(r, site.class_map), r.lane,
                                                    float(r.time), float(dep), float(r.speed), own(k)))
+                    replayed += 1
+            _replay_shortfall(site, arrivals, wim_classes, t0, t_end, replayed)
         else:
             pools = lane_pools(fleet.records, site.n_lanes, wim_classes, site.class_map)
             own_lane = lane_pools(fleet.records, site.n_lanes, wim_classes, site.class_map, min_pool=1)
@@ -375,6 +378,27 @@ class BalancedDraws:
         k = int(self._order[self._next])
         self._next += 1
         return k
+
+
+def _clock(t: float) -> str:
+    """``hh:mm`` of a time of day [s] (days past the first wrap)."""
+    m = int(t // 60.0) % (24 * 60)
+    return f"{m // 60:02d}:{m % 60:02d}"
+
+
+def _replay_shortfall(site: SiteData, arrivals: Mapping[tuple[int, str], Sequence[float]], wim_classes: Sequence[str],
+                      t0: float, t_end: float, replayed: int) -> None:
+    """Warn when ``trucks = "replay"`` runs clearly fewer heavy vehicles than the counts have in the run's window:
+    the replay takes the WIM records of the window, and a WIM file of other hours (or days) leaves the run without
+    the counted heavy traffic (a record at 00:23 and a run at 07:00 ran no heavy vehicle, silently)."""
+    counted = sum(sum(1 for t in times if t0 <= t < t_end) for (_, cls), times in arrivals.items() if cls in wim_classes)
+    if counted == 0 or replayed >= 0.5 * counted:
+        return
+    src = getattr(site.fleet, "source", None) or "the WIM records"
+    log.warning("traffic.site.trucks = \"replay\": %d WIM records of %s fall in the run's window %s-%s against %d "
+                "heavy vehicles (%s) counted there: the run has the records' heavy traffic, not the counts'; "
+                "trucks = \"bootstrap\" draws the counted vehicles from the records", replayed, src, _clock(t0),
+                _clock(t_end), counted, ", ".join(wim_classes))
 
 
 def stratified_speeds(mean: float, sd: float, n: int, rng: np.random.Generator) -> np.ndarray:
