@@ -45,6 +45,11 @@ def cache_key(cfg) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def mode_cache_path(cfg) -> Path:
+    """The mode cache file of a ``[bridge]`` table (:func:`modal_model_from_config`)."""
+    return cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.h5"
+
+
 def build_structure(cfg) -> fe.StructureModel:
     """Assemble the structure of a ``[bridge]`` table (prototype, plate or beam)."""
     if cfg.model == "prototype":
@@ -136,7 +141,7 @@ def modal_model_from_config(bridge_cfg, base_dir: str | Path | None = None) -> M
             log.warning("bridge.n_modes = %d: the modal file %s holds %d modes; all %d are used", cfg.n_modes,
                         cfg.path, available, available)
     else:
-        path = cache_dir() / f"{cfg.model}-{cache_key(cfg)[:20]}.h5"
+        path = mode_cache_path(cfg)
         mm = None
         if cfg.cache and path.exists():
             try:

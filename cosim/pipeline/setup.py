@@ -399,7 +399,7 @@ def check_max_frequency(scenario: Scenario) -> None:
     b = scenario.bridge
     if b.max_frequency is None:
         return
-    cached = b.cache and (br.cache_dir() / f"{b.model}-{br.cache_key(b)[:20]}.h5").exists()
+    cached = b.cache and br.mode_cache_path(b).exists()
     if b.model in ("beam", "plate", "modal-file") or cached:
         br.modal_model_from_config(b, scenario.base_dir)  # raises the ConfigError of run (_no_modes_below)
     else:
