@@ -281,10 +281,15 @@ def test_ci_study_completes_on_two_workers_with_its_failing_run(ci_study) -> Non
                 assert bool(f.attrs["complete"]) and f.attrs["scenario"] == run.text
                 assert r["extreme_emtl"] == float(f["envelopes/emtl_min"][...].min()) < 0
                 assert r["max_damage_per_hour"] == float(f["fatigue/damage_per_hour"][...].max()) > 0
-                ids = list(f["bridge/deck/node_ids"][...])
+                # node 1102 has a history: its exact extreme over every step (modes and the full residual), as
+                # the run's report gives it, not the envelope of the cut-off residual
+                ids = list(f["nodes/ids"][...])
                 n = ids.index(1102)
-                w = max(-f["envelopes/displacement_min"][n, 0], f["envelopes/displacement_max"][n, 0])
+                w = max(-f["nodes/displacement_min"][n, 0], f["nodes/displacement_max"][n, 0])
                 assert r["node.1102.vertical"] == float(w)
+                env = list(f["bridge/deck/node_ids"][...]).index(1102)
+                w_env = max(-f["envelopes/displacement_min"][env, 0], f["envelopes/displacement_max"][env, 0])
+                assert r["node.1102.vertical"] == pytest.approx(float(w_env), rel=0.1)  # within the cut-off's error
         else:
             assert not p.exists()
     csv = (out.folder / "study.csv").read_text().splitlines()
