@@ -49,3 +49,14 @@ def site_beam_text(duration: float, trucks: str, start: str, run_extra: str = ""
             f"[traffic.site]\ncounts = \"{site}/counts.csv\"\nspeeds = \"{site}/speeds.csv\"\n"
             f"wim = \"{site}/wim.csv\"\ntrucks = \"{trucks}\"\nstart = \"{start}\"\n"
             f"[output]\nfigures = false\n{output_extra}")
+
+
+def force_on_beam_text(name: str, duration: float, run_extra: str = "") -> str:
+    """A listed 50 kN moving force at 25 m/s over a 25 m beam with 4 modes, smooth road, dt = 1 ms, output at
+    100 Hz, no figures: the smallest coupled run (``run_extra``: more lines of [run])."""
+    return (f'format_version = 1\n[run]\nname = "{name}"\nduration = {duration}\nwarmup = 0.0\ndt = 0.001\n{run_extra}'
+            '[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
+            '[road]\nroughness = "none"\napproach_length = 10.0\n'
+            '[traffic]\nsource = "listed"\nlanes = 1\nstep = 0.01\n'
+            '[[traffic.vehicles]]\nmodel = "moving_force"\nweight = 50000.0\nspeed = 25.0\nlane = 0\n'
+            '[output]\nrate = 100.0\nfigures = false\n')

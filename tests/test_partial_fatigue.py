@@ -20,37 +20,9 @@ from cosim.pipeline.run import run_simulation
 from cosim.scenario.loading import load_scenario
 from cosim.viz.report import run_report
 
-pytestmark = pytest.mark.e2e
+from conftest import force_on_beam_text
 
-LISTED = """
-format_version = 1
-[run]
-name = "partial-fatigue"
-duration = 1.0
-warmup = 0.0
-dt = 0.001
-checkpoint_every = 0.2
-output = "{out}"
-[bridge]
-model = "beam"
-spans = [25.0]
-n_modes = 4
-[road]
-roughness = "none"
-approach_length = 10.0
-[traffic]
-source = "listed"
-lanes = 1
-step = 0.01
-[[traffic.vehicles]]
-model = "moving_force"
-weight = 50000.0
-speed = 25.0
-lane = 0
-[output]
-rate = 100.0
-figures = false
-"""
+pytestmark = pytest.mark.e2e
 
 
 class _Stop(Exception):
@@ -61,7 +33,8 @@ class _Stop(Exception):
 def partial(tmp_path, monkeypatch) -> Path:
     out = tmp_path / "force.h5"
     toml = tmp_path / "force.toml"
-    toml.write_text(LISTED.format(out=out.as_posix()))
+    run_extra = f'checkpoint_every = 0.2\noutput = "{out.as_posix()}"\n'
+    toml.write_text(force_on_beam_text("partial-fatigue", 1.0, run_extra))
 
     def stop(path: Path, step: int) -> None:
         raise _Stop(step)

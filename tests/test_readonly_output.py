@@ -19,36 +19,9 @@ from cosim.core.errors import ConfigError
 from cosim.pipeline.run import run_simulation
 from cosim.scenario.loading import load_scenario
 
-pytestmark = pytest.mark.e2e
+from conftest import force_on_beam_text
 
-LISTED = """
-format_version = 1
-[run]
-name = "ro-force"
-duration = 0.2
-warmup = 0.0
-dt = 0.001
-output = "{out}"
-[bridge]
-model = "beam"
-spans = [25.0]
-n_modes = 4
-[road]
-roughness = "none"
-approach_length = 10.0
-[traffic]
-source = "listed"
-lanes = 1
-step = 0.01
-[[traffic.vehicles]]
-model = "moving_force"
-weight = 50000.0
-speed = 25.0
-lane = 0
-[output]
-rate = 100.0
-figures = false
-"""
+pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture()
@@ -75,7 +48,7 @@ def readonly(tmp_path) -> Path:
 def scenario_file(tmp_path, readonly, monkeypatch) -> Path:
     monkeypatch.setenv("COSIM_CACHE_DIR", str(tmp_path / "cache"))
     p = tmp_path / "force.toml"
-    p.write_text(LISTED.format(out=(readonly / "force.h5").as_posix()))
+    p.write_text(force_on_beam_text("ro-force", 0.2, f'output = "{(readonly / "force.h5").as_posix()}"\n'))
     return p
 
 

@@ -150,16 +150,22 @@ def test_interrupt_leaves_a_valid_partial_file(tmp_path, signum: int) -> None:
     assert cp.step == int(m[1]) and cp.time == pytest.approx(float(m[2])) and 0.0 < cp.time < 600.0
 
 
+def _parked_truck(tmp_path, duration: float, vehicle_extra: str, output_extra: str):
+    """Run a heavy truck parked at 16.5 m on a 25 m beam (4 modes, smooth road); the results file."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(f'[run]\nduration = {duration}\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\n'
+                  'n_modes = 4\n[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "listed"\n'
+                  'lanes = 1\nstep = 0.1\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 0.0\nposition = 16.5\n'
+                  f'{vehicle_extra}[output]\nfigures = false\n{output_extra}')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    return out
+
+
 def test_a_vehicle_that_enters_later_keeps_all_its_wheels(tmp_path) -> None:
     """The stored tyre forces have a column for every wheel of the stored vehicles, also when none of them is on
     the road at t = 0 (a listed truck entering at 1 s kept only one of its 6 wheels)."""
-    sc = tmp_path / "s.toml"
-    sc.write_text('[run]\nduration = 2.0\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
-                  '[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
-                  'step = 0.1\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 0.0\nposition = 16.5\nenter = 1.0\n'
-                  '[output]\nfigures = false\ndeck = false\n')
-    out = tmp_path / "r.h5"
-    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    out = _parked_truck(tmp_path, 2.0, "enter = 1.0\n", "deck = false\n")
     with h5py.File(out, "r") as f:
         forces = f["vehicles/contact_force"][...]
         static = f["wheel_loads/static"][...]
@@ -203,13 +209,7 @@ def test_the_first_sample_holds_the_static_start(tmp_path) -> None:
     loads (they sum to the truck's weight) and the stored EMTL is the static wheel loads' share of each node
     (continuous with the next sample). Before, t = 0 held NaN forces
     and an EMTL of 0, so an external rainflow count saw a spurious half cycle."""
-    sc = tmp_path / "s.toml"
-    sc.write_text('[run]\nduration = 0.2\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
-                  '[road]\nroughness = "none"\napproach_length = 20.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
-                  'step = 0.1\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nspeed = 0.0\nposition = 16.5\n'
-                  '[output]\nfigures = false\nrate = 500.0\n')
-    out = tmp_path / "r.h5"
-    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    out = _parked_truck(tmp_path, 0.2, "", "rate = 500.0\n")
     with h5py.File(out, "r") as f:
         forces = f["vehicles/contact_force"][...]
         emtl = f["emtl/nodes"][...]

@@ -9,35 +9,10 @@ import pytest
 from cosim.study.execute import run_study
 from cosim.study.spec import load_study
 
+from conftest import force_on_beam_text
+
 pytestmark = pytest.mark.e2e
 
-BASE = """
-format_version = 1
-[run]
-name = "one-force"
-duration = 0.2
-warmup = 0.0
-dt = 0.001
-[bridge]
-model = "beam"
-spans = [25.0]
-n_modes = 4
-[road]
-roughness = "none"
-approach_length = 10.0
-[traffic]
-source = "listed"
-lanes = 1
-step = 0.01
-[[traffic.vehicles]]
-model = "moving_force"
-weight = 50000.0
-speed = 25.0
-lane = 0
-[output]
-rate = 100.0
-figures = false
-"""
 
 STUDY = """
 format_version = 1
@@ -51,7 +26,7 @@ run.seed = [1]
 
 
 def test_study_of_one_run_says_why_it_has_no_figures(tmp_path) -> None:
-    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "base.toml").write_text(force_on_beam_text("one-force", 0.2))
     (tmp_path / "study.toml").write_text(STUDY)
     study = load_study(tmp_path / "study.toml", output=tmp_path / "out")
     outcome = run_study(study, workers=1, progress=False)
