@@ -287,6 +287,9 @@ BRIDGE = Group("bridge", "The modal model of the bridge and its deck mesh.", att
     Attr("n_modes", "int", doc="number of modes m"),
     Attr("support_x", "float[]", "m", "x of the support lines, deck coordinates"),
     Attr("girder_y", "float[]", "m", "y of the girder lines, deck coordinates (beam: the centre line)"),
+    Attr("stress_computed", "bool", doc="the modes carry deck stresses (false: a beam without "
+                                        "bridge.section_modulus, or a modal file without /stress and deck material; "
+                                        "every stored stress is then 0 Pa, not a result)"),
     Attr("static_correction", "bool", doc="deck outputs include the quasi-static response of the truncated modes "
                                           "to the wheel forces (bridge.static_correction; docs/local_stress.md)",
          when='kind = "cosim"'),

@@ -256,6 +256,12 @@ class Results:
         return None if k is None else str(k)
 
     @property
+    def stress_computed(self) -> bool:
+        """Whether the deck stresses are results (False: a beam without ``bridge.section_modulus`` or a modal file
+        without stresses, whose stored stresses are 0 Pa).  Files written before the attribute: True."""
+        return bool(self.bridge_attrs.get(L.BRIDGE.key("stress_computed"), True))
+
+    @property
     def frequencies(self) -> np.ndarray | None:
         """Modal frequencies (m,) [Hz]."""
         return self.get(L.FREQUENCIES)

@@ -29,12 +29,14 @@ from cosim.pipeline.checkpoint import checkpoint_path, open_resume, remove_check
 from cosim.pipeline.lockstep import CoupledRun, run_lockstep, start_coupled
 from cosim.pipeline.setup import (
     companion_outputs,
+    NO_STRESS_WARNING,
     listed_overlap_warning,
     make_source,
     open_results,
     prepare,
     results_attrs,
     results_path,
+    stress_computed,
 )
 from cosim.pipeline.stop import interrupt_in
 from cosim.response.recorders import ResponseRecorder
@@ -207,6 +209,8 @@ def run_warnings(run: CoupledRun) -> list[str]:
     if overlap:
         out.append(overlap)
     b = run.scenario.bridge
+    if run.scenario.output.elements and not stress_computed(run.inputs.modal):
+        out.append(NO_STRESS_WARNING)
     if b.model == "modal-file" and b.static_correction:
         out.append("bridge.static_correction: a modal-file bridge has no stiffness matrix, so the deck stresses and "
                    "displacements are modal only: the local slab bending under the wheels is missing (on the "

@@ -95,6 +95,16 @@ def structure_lines(scenario: Scenario, modal) -> tuple[np.ndarray, np.ndarray]:
     return np.array([gx[0], gx[-1]]), np.zeros(0)
 
 
+NO_STRESS_WARNING = ("the deck stresses are not computed: a beam bridge needs bridge.section_modulus [m^3] (a modal "
+                     "file, a /stress dataset or deck_E, deck_nu, deck_h); every stored stress is 0 Pa")
+
+
+def stress_computed(modal) -> bool:
+    """Whether the modes carry deck stresses: not for a beam without ``bridge.section_modulus``, nor for a modal
+    file without ``/stress`` and deck material (their stresses are zero, not a result)."""
+    return bool(np.any(np.asarray(modal.stress)))
+
+
 def _bridge_datasets(writer, modal, scenario: Scenario) -> None:
     """``/bridge``: the modal table and the deck mesh (:mod:`cosim.io.layout`)."""
     mesh = modal.mesh
@@ -110,7 +120,8 @@ def _bridge_datasets(writer, modal, scenario: Scenario) -> None:
     writer.array(L.ELEMENT_NODES, mesh.element_nodes)
     writer.array(L.GRID_X, mesh.grid_x)
     writer.array(L.GRID_Y, mesh.grid_y)
-    writer.set_attrs(L.BRIDGE, kind=modal.kind, source=modal.source, n_modes=modal.n_modes)
+    writer.set_attrs(L.BRIDGE, kind=modal.kind, source=modal.source, n_modes=modal.n_modes,
+                     stress_computed=stress_computed(modal))
 
 
 def _selected_vehicles(scenario: Scenario, source: TrafficSource) -> tuple[np.ndarray, np.ndarray]:
@@ -317,6 +328,9 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     overlap = listed_overlap_warning(scenario, path_on(scenario, mesh))
     if overlap:
         log.warning("%s: %s", scenario.source or "<scenario>", overlap)
+    cfg = scenario.bridge
+    if kind == "beam" and cfg.model == "beam" and cfg.section_modulus is None and scenario.output.elements:
+        log.warning("%s: bridge.section_modulus: %s", scenario.source or "<scenario>", NO_STRESS_WARNING)
     gx, gy = mesh.grid_x, mesh.grid_y
     for i, (x, y) in enumerate(np.asarray(scenario.output.points, float).reshape(-1, 2).tolist()):
         if not (gx[0] <= x <= gx[-1] and gy[0] <= y <= gy[-1]):
@@ -325,7 +339,6 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     from cosim.pipeline.bridge import check_history_memory
 
     check_history_memory(scenario, mesh, scenario.source)
-    cfg = scenario.bridge
     if scenario.output.deck and cfg.static_correction and cfg.model != "modal-file":
         from cosim.pipeline.bridge import check_tiles_memory
 

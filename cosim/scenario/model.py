@@ -68,8 +68,8 @@ class BridgeConfig:
                                     choices=("pinned", "fixed"))
     elements_per_span: int = opt(20, "beam: frame elements per span (2 or more: with one, every node is a support)",
                                  min=2, max=2000)
-    section_modulus: float | None = opt(None, "beam: section modulus for deck stress (none: stress zero)", unit="m^3",
-                                        min=0.0, min_open=True)
+    section_modulus: float | None = opt(None, "beam: section modulus for deck stress (none: stresses not computed, "
+                                              "stored as 0 Pa)", unit="m^3", min=0.0, min_open=True)
     cache: bool = opt(True, "cache solved modes (env COSIM_CACHE_DIR or ~/.cache/cosim/modes)")
     prototype: PrototypeData = opt(factory=PrototypeData, doc="prototype bridge inputs")
     plate: PlateData = opt(factory=PlateData, doc="plate: simply supported rectangular plate inputs")

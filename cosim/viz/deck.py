@@ -363,8 +363,13 @@ def displacement_history(res: Results, out: Path, component: str) -> Path | None
                            f"{label[0].upper() + label[1:]} at the representative deck nodes", label, unit)
 
 
+NO_STRESS = "deck stresses not computed (a beam without bridge.section_modulus, or a modal file without stresses)"
+
+
 def stress_history(res: Results, out: Path, surface: str, component: str) -> Path | None:
     """Stress history at the representative elements on the ``surface`` (top | bottom)."""
+    if not res.stress_computed:
+        return _skip(out.name, NO_STRESS)
     s = res.element_stress
     if s is None or s.shape[0] == 0 or s.shape[1] == 0:
         return _skip(out.name, f"no /{L.ELEMENT_STRESS.path}")
@@ -463,6 +468,8 @@ def extreme_displacement_map(res: Results, out: Path, component: str) -> Path | 
 
 def extreme_stress_map(res: Results, out: Path, surface: str, component: str) -> Path | None:
     """Extreme negative stress on the top surface, extreme positive on the bottom (element values)."""
+    if not res.stress_computed:
+        return _skip(out.name, NO_STRESS)
     lo, hi = res.envelope(L.STRESS_MIN.name), res.envelope(L.STRESS_MAX.name)
     if lo is None or hi is None or not _has_deck(res) or res.element_nodes is None:
         return _skip(out.name, "no stress envelopes")

@@ -87,6 +87,12 @@ def _kv(rows: list[tuple[str, Any]]) -> str:
     return _table(["quantity", "value"], [[k, v] for k, v in rows if v is not None], left=2)
 
 
+def _not_computed() -> str:
+    """The note of a run whose modes carry no deck stress (its stored stresses are 0 Pa, not a result)."""
+    return ('<p class="missing">Deck stresses not computed: a beam bridge needs bridge.section_modulus '
+            "(a modal file, a /stress dataset or the deck material); the stored stresses are 0 Pa.</p>")
+
+
 def _missing(what: str) -> str:
     return f'<p class="missing">Not in this file: {_e(what)}.</p>'
 
@@ -316,6 +322,9 @@ def _deck_field_note(res: Results) -> str:
 
 def _extremes(res: Results) -> str:
     nodes, elems = node_extremes(res), element_extremes(res)
+    no_stress = not res.stress_computed
+    if no_stress:
+        elems = []
     if not nodes and not elems:
         return _missing("histories at representative nodes or elements")
     out = []
@@ -356,6 +365,8 @@ def _extremes(res: Results) -> str:
         r = max(elems, key=lambda r: r["tau_xy"])
         row += [fmt_si(r["tau_xy"]), f"element {r['id']} {r['surface']}, t = {fmt_si(r['tau_xy_time'])} s"]
         hdr += ["normal stress [Pa]", "where, when", "shear stress [Pa]", "where, when"]
+    if no_stress:
+        out.append(_not_computed())
     out.append("<h3>Extreme absolute values (as in the report's Table 4.1)</h3>")
     out.append(_table(hdr, [row], left=1))
     return "".join(out)
@@ -479,7 +490,8 @@ def report_html(res: Results, figures: dict[str, Path]) -> str:
         "extremes": _extremes(res),
         "displacement": _deck_field_note(res) + _figure_section(("deck", "displacement"), figures,
                                                                   "deck displacements"),
-        "stress": _deck_field_note(res) + _figure_section("stress", figures, "deck stresses"),
+        "stress": _not_computed() if not res.stress_computed else
+        _deck_field_note(res) + _figure_section("stress", figures, "deck stresses"),
         "emtl": _emtl(res, figures),
         "fatigue": _fatigue(res, figures),
         "figures": _index(figures),
