@@ -100,3 +100,19 @@ def test_a_node_without_histories_takes_its_envelope(plate_run) -> None:
         i = node_ids.index(nid)
         env = max(abs(float(f["envelopes/displacement_min"][i, 0])), abs(float(f["envelopes/displacement_max"][i, 0])))
     assert tabulate(plate_run, [f"node.{nid}.vertical"])[f"node.{nid}.vertical"] == env
+
+
+def test_a_tabulated_class_that_never_crossed_is_named() -> None:
+    """``dlc.car`` on runs in which no car crossed gave an empty column without a word; a failed run's missing
+    values do not count, and a column with one value is not empty."""
+    from cosim.study.table import empty_columns
+
+    nan = float("nan")
+    rows = [{"status": "complete", "dlc.car": nan, "dlc.heavy_truck": 0.08, "node.1102.vertical": nan},
+            {"status": "complete", "dlc.car": None, "dlc.heavy_truck": nan, "node.1102.vertical": 1.5e-4},
+            {"status": "failed", "dlc.car": 0.1, "extreme_emtl": 1.0}]
+    names = ["dlc.car", "dlc.heavy_truck", "node.1102.vertical", "extreme_emtl"]
+    assert empty_columns(names, rows) == [
+        "dlc.car: no value (no vehicle of class 'car' was on the bridge in any of the 2 complete runs)",
+        "extreme_emtl: no value (none of the 2 complete runs' results files holds it)"]
+    assert empty_columns(names, rows[2:]) == []

@@ -65,8 +65,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     progress = not args.quiet and sys.stderr.isatty()
     out = run_study(study, workers=args.workers, scheduler=args.scheduler, scheduler_file=args.scheduler_file,
                     overwrite=args.overwrite, progress=progress, retries=args.retries, figures=not args.no_figures)
-    print(f"study {study.name}: {len(out.rows)} runs: {out.ran} run now, {out.skipped} complete already, "
-          f"{out.failed} failed; wall {out.wall_s:.1f} s; wrote {out.csv}")
+    print(f"study {study.name}: {len(out.rows)} runs: {out.skipped} complete already, {out.ran} run now and "
+          f"complete, {out.failed} failed; wall {out.wall_s:.1f} s; wrote {out.csv}")
+    from cosim.study.table import empty_columns
+
+    for note in empty_columns(study.tabulate, out.rows):
+        print(f"  {note}")
     for r in out.rows:
         if r["status"] != "complete":
             label = ", ".join(f"{k}={value_label(v)}" for k, v in r["values"].items())

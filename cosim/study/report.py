@@ -123,6 +123,9 @@ def study_html(folder: Path, manifest: dict[str, Any], rows: list[dict[str, Any]
              fmt_si(r.get("wall_time_s")), fmt_si(r.get("realtime_factor")), *[fmt_si(r.get(t)) for t in tab],
              r.get("file", "")] for r in rows]
     runs = _table(header, body, left=1 + len(manifest["axes"]))
+    from cosim.study.table import empty_columns
+
+    runs += "".join(f'<p class="missing">{_e(note)}</p>' for note in empty_columns(tab, rows))
     sections = [("status", "Status", status), ("study", "The study", info + axes + study_text),
                 ("tables", "Tables", pivots or '<p class="missing">no road-class axis</p>'),
                 ("figures", "Figures", figs), ("runs", "Every run", runs)]

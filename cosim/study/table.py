@@ -75,6 +75,30 @@ def read_tables(folder: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]
     return manifest, rows
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def empty_columns(names: list[str] | tuple[str, ...], rows: list[dict[str, Any]]) -> list[str]:
+    """Notes on the tabulated results that no complete run has a value of, one per name, with the likely
+    reason: a vehicle class none of whose vehicles crossed the bridge (``dlc.CLASS``, ``peak_factor.CLASS``),
+    otherwise that the runs' files do not hold it.  Empty when no run is complete."""
+    done = [r for r in rows if r.get("status") == "complete"]
+    if not done:
+        return []
+    out = []
+    for name in names:
+        if any(_finite(r.get(name)) for r in done):
+            continue
+        what, _, rest = name.partition(".")
+        if what in ("dlc", "peak_factor"):
+            why = f"no vehicle of class {rest!r} was on the bridge in any of the {len(done)} complete runs"
+        else:
+            why = f"none of the {len(done)} complete runs' results files holds it"
+        out.append(f"{name}: no value ({why})")
+    return out
+
+
 def heavy_share(value: Any) -> float | None:
     """The heavy-truck share of a ``traffic.composition`` value (None if it is not a composition)."""
     if isinstance(value, dict):
