@@ -17,8 +17,10 @@ Example
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -551,6 +553,29 @@ class Results:
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+
+def finished_meanwhile(path: str | Path) -> Path | None:
+    """The finished results file of a partial file (``NAME.partial.h5``) that its run closed and renamed to
+    ``NAME.h5`` since it was opened, or None.  A reader of the partial file then fails: the run's closing
+    rewrites metadata that the reader holds."""
+    path = Path(path)
+    if not path.name.endswith(".partial.h5") or path.exists():
+        return None
+    final = path.with_name(path.name[:-len(".partial.h5")] + ".h5")
+    return final if final.exists() else None
+
+
+@contextlib.contextmanager
+def opened(results: "str | Path | Results") -> Iterator["Results"]:
+    """``results`` as an open :class:`Results`: a path is opened and closed at the end; an open
+    :class:`Results` is used as it is and left open (a report and its figures read one open file, which a
+    run that finishes meanwhile renames without disturbing the reader)."""
+    if isinstance(results, Results):
+        yield results
+        return
+    with Results(results) as res:
+        yield res
+
 
 def open_results_file(path: Path) -> tuple[h5py.File, bool]:
     """Open a results file for reading: ``(file, killed)``.

@@ -33,7 +33,7 @@ from matplotlib.figure import Figure
 
 from cosim.io import layout as L
 from cosim.io.layout import DISPLACEMENT_COMPONENTS, STRESS_COMPONENTS, SURFACES
-from cosim.io.reader import Results
+from cosim.io.reader import Results, finished_meanwhile, opened
 from cosim.io.summary import fatigue_summary
 from cosim.viz.format import engineering_scale
 
@@ -573,8 +573,9 @@ FIGURES: list[FigureSpec] = _specs()
 """Every deck figure in report order."""
 
 
-def deck_figures(results: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write every deck figure the file has data for into ``out_dir``; returns the files written.
+def deck_figures(results: str | Path | Results, out_dir: str | Path) -> list[Path]:
+    """Write every deck figure the file (a path or an open :class:`Results`) has data for into ``out_dir``;
+    returns the files written.
 
     A figure that fails is logged with its traceback and skipped, so one bad dataset never costs
     the other figures.
@@ -582,11 +583,13 @@ def deck_figures(results: str | Path, out_dir: str | Path) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
-    with Results(results) as res:
+    with opened(results) as res:
         for spec in FIGURES:
             try:
                 p = spec.draw(res, out_dir / spec.name)
             except Exception:
+                if finished_meanwhile(res.path):
+                    raise  # not this figure's fault: the run closed the partial file (cosim.viz.report retries)
                 log.exception("figure %s failed", spec.name)
                 p = None
             if p is not None:

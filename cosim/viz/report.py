@@ -25,7 +25,7 @@ import numpy as np
 from cosim.core.errors import ConfigError
 from cosim.core.units import KMH_PER_MS, KN
 from cosim.io import layout as L
-from cosim.io.reader import Results
+from cosim.io.reader import Results, finished_meanwhile
 from cosim.io.summary import element_extremes, fatigue_summary, node_extremes
 from cosim.viz.format import fmt_si
 
@@ -521,6 +521,9 @@ def write_report(results_path: str | Path, out_dir: str | Path | None = None,
         PNG files already written by :func:`cosim.viz.traffic.run_figures` to embed; when None the
         figures are drawn afresh in a temporary folder (only the HTML page is kept).
 
+    A partial file whose run finishes while the report is written (the run renames it to ``NAME.h5``) is
+    reported from the finished file instead, with a warning: the page is ``NAME_report.html``.
+
     Returns
     -------
     Path
@@ -535,20 +538,31 @@ def write_report(results_path: str | Path, out_dir: str | Path | None = None,
     """
     results_path = Path(results_path)
     check_results_file(results_path)  # a missing file or another kind of file fails here, before any output
-    Results(results_path).close()  # an unreadable one too
+    Results(results_path).close()  # an unreadable one too, before the folder is made
     out = Path(out_dir) if out_dir is not None else results_path.parent
     out.mkdir(parents=True, exist_ok=True)
     page = out / f"{results_path.stem}_report.html"
-    with tempfile.TemporaryDirectory(prefix="cosim-report-") as tmp:
-        if figures is None:
-            from cosim.viz.traffic import run_figures
+    # one open file for the figures and the page (a second open by name would miss a renamed file)
+    try:
+        with Results(results_path) as res, tempfile.TemporaryDirectory(prefix="cosim-report-") as tmp:
+            if figures is None:
+                from cosim.viz.traffic import run_figures
 
-            files = run_figures(results_path, Path(tmp))
-        else:
-            files = [Path(f) for f in figures]
-        figs = {f.name: f for f in files if f.exists()}
-        with Results(results_path) as res:
+                files = run_figures(res, Path(tmp))
+            else:
+                files = [Path(f) for f in figures]
+            figs = {f.name: f for f in files if f.exists()}
             text = report_html(res, figs)
+    except Exception:
+        if finished_meanwhile(results_path) is None:
+            raise
+    final = finished_meanwhile(results_path)
+    if final is not None:
+        # the run closed its partial file while it was read: the closing rewrites metadata the reader held
+        # (h5py then fails, "invalid dataset size"), and the finished file has the whole run anyway
+        log.warning("the run finished while the report of %s was written: reporting the finished file %s",
+                    results_path.name, final)
+        return write_report(final, out_dir)
     page.write_text(text, encoding="utf-8")
     log.info("report: %s", page)
     return page
@@ -565,7 +579,7 @@ def run_report(path: str | Path, out_dir: str | Path | None = None) -> int:
     p = Path(path)
     try:
         page = write_report(p, out_dir)
-        with Results(p) as res:
+        with Results(finished_meanwhile(p) or p) as res:
             complete = res.complete
     except FileNotFoundError as exc:
         print(f"cosim: error: {exc}", file=sys.stderr)

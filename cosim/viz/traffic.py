@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from cosim.core.units import KMH_PER_MS, KN, TONNE
 from cosim.io import layout as L
 from cosim.io.comparison import load_comparison, members
-from cosim.io.reader import Results
+from cosim.io.reader import Results, finished_meanwhile, opened
 
 log = logging.getLogger(__name__)
 
@@ -197,11 +197,12 @@ def compare_figures(results: Path, out_dir: Path) -> list[Path]:
     return files
 
 
-def traffic_figures(results: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write the traffic figures of a results file into ``out_dir``; returns the files."""
+def traffic_figures(results: str | Path | Results, out_dir: str | Path) -> list[Path]:
+    """Write the traffic figures of a results file (a path or an open :class:`Results`) into ``out_dir``;
+    returns the files."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with Results(results) as res:
+    with opened(results) as res:
         files = []
         if res.has(L.TRAJECTORIES) and res.has(L.VEHICLE_TABLE):
             files.append(space_time_figure(res, out_dir / "space_time.png"))
@@ -214,8 +215,9 @@ def traffic_figures(results: str | Path, out_dir: str | Path) -> list[Path]:
     return files
 
 
-def run_figures(results_path: str | Path, out_dir: str | Path) -> list[Path]:
-    """Write every figure of a results file (traffic and deck) into ``out_dir``; returns the files.
+def run_figures(results_path: str | Path | Results, out_dir: str | Path) -> list[Path]:
+    """Write every figure of a results file (a path or an open :class:`Results`; traffic and deck) into
+    ``out_dir``; returns the files.
 
     Traffic figures need ``/traffic``; deck figures (:mod:`cosim.viz.deck`) are written for the
     datasets present, so traffic-only files, beam models and partial files all work.
@@ -227,8 +229,8 @@ def run_figures(results_path: str | Path, out_dir: str | Path) -> list[Path]:
     """
     from cosim.viz.deck import deck_figures
 
-    results_path, out_dir = Path(results_path), Path(out_dir)
-    with Results(results_path) as res:
+    out_dir = Path(out_dir)
+    with opened(results_path) as res:
         has_traffic = res.has(L.TRAFFIC_TIME) and res.has(L.ON_BRIDGE)
     out_dir.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
@@ -236,6 +238,8 @@ def run_figures(results_path: str | Path, out_dir: str | Path) -> list[Path]:
         try:
             files += traffic_figures(results_path, out_dir)
         except Exception:  # one failing figure family must not cost the others
+            if finished_meanwhile(res.path):
+                raise  # the run closed the partial file (cosim.viz.report retries on the finished one)
             log.exception("traffic figures failed")
     files += deck_figures(results_path, out_dir)
     return files
