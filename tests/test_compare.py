@@ -72,3 +72,34 @@ def test_compare_traffic_on_the_prototype(tmp_path) -> None:
     assert float(gap["sumo"]) == pytest.approx(float(gap["ca"]), rel=0.02)
     for f in ("fundamental_diagram.png", "distributions.png", "bridge_load_time.png", "lane_use.png"):
         assert (tmp_path / f).stat().st_size > 10_000
+
+
+@pytest.mark.sumo
+def test_fundamental_diagram_is_at_the_density_the_ring_holds(tmp_path) -> None:
+    """At low densities the ring holds a whole number of vehicles: 1 and 2 veh/km/lane on the 223.7 m ring of 3
+    lanes both place round(0.67) = round(1.34) = 1 vehicle, 1 / (0.2237 km x 3) = 1.490 veh/km/lane.  The diagram's
+    points are at that density, so that its flow is k v (q = k v by hand: every point's flow over density times
+    speed is 1)."""
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml", ["run.warmup=0.0", "traffic.density=2.0"])
+    ring_km = (75.0 + 73.7 + 75.0) / 1000.0
+    path = compare_traffic(sc, tmp_path, densities=np.array([1.0, 2.0]), duration=5.0, progress=False)
+    from cosim.io.comparison import load_comparison
+
+    d = load_comparison(path)
+    np.testing.assert_allclose(d["fd/density"], [1.0 / (ring_km * 3)] * 2, rtol=1e-12)
+    np.testing.assert_allclose(d["fd/density_requested"], [1.0, 2.0])
+    for s in ("sumo", "ca"):
+        np.testing.assert_allclose(d[f"fd/{s}_flow"] / (d["fd/density"] * d[f"fd/{s}_speed"] * 3.6), 1.0, rtol=1e-12)
+
+
+def test_a_sweep_density_the_ring_cannot_hold_is_refused_before_any_run(tmp_path) -> None:
+    """80 veh/km/lane on the 223.7 m ring are 17.9 vehicles a lane of 1.7 CA cells on average (car 1, light truck 2,
+    heavy truck 3 cells at 50 / 30 / 20 %): 30.4 cells, and the ring has 30.  The sweep is checked before the
+    scenario's own density runs, and the error names the option and the value."""
+    from cosim.core.errors import ConfigError
+
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml")
+    with pytest.raises(ConfigError) as info:
+        compare_traffic(sc, tmp_path, densities=np.array([20.0, 80.0]), duration=5.0, progress=False)
+    assert str(info.value).startswith("--densities: densities = 80.0: ")
+    assert not any(tmp_path.iterdir())  # nothing ran, nothing written

@@ -3,7 +3,8 @@
 The comparison file holds, per source (``sumo``, ``ca``), the sampled traffic quantities (``time``,
 ``on_bridge``, ``bridge_weight`` [N], ``heavy_on_bridge``, ``gap`` [m], ``headway`` [s], ``lane_share``,
 ``speed/<class>`` [m/s]) and, with a density sweep, the fundamental diagrams under ``fd/`` (``density``
-[veh/km/lane], ``<source>_flow`` [veh/h/lane], ``<source>_speed`` [m/s]); written by
+[veh/km/lane]: the density the ring held, its whole number of vehicles, so that flow = density x speed;
+``density_requested``: the sweep's value; ``<source>_flow`` [veh/h/lane], ``<source>_speed`` [m/s]); written by
 :func:`cosim.pipeline.compare.compare_traffic`.
 """
 

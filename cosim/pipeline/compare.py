@@ -26,9 +26,11 @@ import numpy as np
 from scipy import stats as sps
 from tqdm import tqdm
 
+from cosim.core.errors import ConfigError
 from cosim.core.units import HOUR, KMH_PER_MS, PER_KM, G
 from cosim.pipeline.setup import make_source, start_traffic, warmup_steps
 from cosim.response.traffic import class_length, class_mass
+from cosim.scenario.loading import check_density
 from cosim.scenario.model import Scenario, road_path
 from cosim.traffic.base import TrafficFrame, measured_speeds
 from cosim.vehicles.library import CLASS_ORDER
@@ -116,6 +118,14 @@ class TrafficSample:
     time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     mean_speed: float = 0.0
     flow: float = 0.0  # veh/h/lane, k * v on the ring
+    lanes: int = 0
+    ring_km: float = 0.0  # ring length [km]
+
+    @property
+    def placed_density(self) -> float:
+        """Density the ring held: its whole number of vehicles over lanes and ring length [veh/km/lane]
+        (the requested ``density`` rounds to whole vehicles)."""
+        return self.n_vehicles / self.lanes / self.ring_km if self.lanes and self.ring_km > 0.0 else float("nan")
 
     def all_speeds(self) -> np.ndarray:
         """Speed samples of every class together [m/s]."""
@@ -183,7 +193,8 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
         n_veh = len(prev.ids) if prev is not None else 0
     finally:
         src.close()
-    sample = TrafficSample(source=source, density=float(density), duration=float(duration), n_vehicles=n_veh)
+    sample = TrafficSample(source=source, density=float(density), duration=float(duration), n_vehicles=n_veh,
+                           lanes=path.lanes, ring_km=path.length * PER_KM)
     sample.speed = {c: np.concatenate(v) for c, v in speeds.items() if v}
     sample.gap = np.concatenate(gaps) if gaps else np.zeros(0)
     sample.headway = np.array(heads)
@@ -196,8 +207,30 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
     sample.time = np.array(times)
     v_all = sample.all_speeds()
     sample.mean_speed = float(v_all.mean()) if len(v_all) else 0.0
-    sample.flow = n_veh / path.lanes / (path.length * PER_KM) * sample.mean_speed * KMH_PER_MS
+    sample.flow = sample.placed_density * sample.mean_speed * KMH_PER_MS
     return sample
+
+
+def check_sweep(sc: Scenario, densities: np.ndarray, duration: float) -> None:
+    """Refuse, before any run, a density whose vehicles do not fit on the ring of SUMO or of the CA: the
+    scenario's own ``traffic.density`` (which the scenario's loading checked for its own source only) and every
+    density of the sweep.
+
+    Raises
+    ------
+    ConfigError
+        ``traffic.density`` of the scenario file or ``--densities``: the density and why (the loader's check
+        of ``traffic.density`` on that source's ring).
+    """
+    asked = [(sc.source, "traffic.density", float(sc.traffic.density or 33.0))]
+    asked += [("--densities", "densities", float(d)) for d in densities]
+    for where, key, d in asked:
+        for s in SOURCES:
+            try:
+                check_density(_scenario_for(sc, s, d, duration), warn=False)
+            except ConfigError as exc:
+                raise ConfigError(where, key, d, f"{exc.message} (on the {s} ring of {sc.path_length:.1f} m, "
+                                  f"which compare-traffic runs)") from None
 
 
 def _lane_speed_sd(lane_of: np.ndarray, speed: np.ndarray, lanes: int) -> list[float]:
@@ -347,17 +380,24 @@ def compare_traffic(scenario: Scenario, out_dir: Path, densities: np.ndarray | N
     h5path = out_dir / "compare.h5"
     duration = float(duration or scenario.run.duration)
     density = float(scenario.traffic.density or 33.0)
+    dens = np.asarray(densities, float) if densities is not None else np.zeros(0)
+    check_sweep(scenario, dens, duration)
     writer = ResultsWriter(h5path, scenario.text, {"kind": "compare-traffic", "seed": scenario.run.seed,
                                                     "density": density, "duration": duration}, overwrite=overwrite)
     try:
         main = {s: collect(scenario, s, density, duration, progress) for s in SOURCES}
         rows = comparison_table(main["sumo"], main["ca"])
         fd = {s: [] for s in SOURCES}
-        dens = np.asarray(densities, float) if densities is not None else np.zeros(0)
+        placed = []
         for d in dens:
             for s in SOURCES:
                 smp = collect(scenario, s, float(d), duration, progress)
                 fd[s].append((smp.mean_speed, smp.flow))
+                if s == SOURCES[0]:
+                    placed.append(smp.placed_density)
+                elif smp.placed_density != placed[-1]:
+                    log.warning("density %g veh/km/lane: %s held %.4g veh/km/lane, %s %.4g", d, SOURCES[0],
+                                placed[-1], s, smp.placed_density)
         for s, smp in main.items():
             g = f"{s}"
             for c, v in smp.speed.items():
@@ -373,7 +413,8 @@ def compare_traffic(scenario: Scenario, out_dir: Path, densities: np.ndarray | N
             writer.set_attrs(g, mean_speed=smp.mean_speed, flow=smp.flow, n_vehicles=smp.n_vehicles,
                              lane_changes_per_veh_h=smp.lane_changes_per_veh_h)
         if len(dens):
-            writer.array("fd/density", dens, "veh/km/lane")
+            writer.array("fd/density", np.array(placed), "veh/km/lane")  # the rings' whole vehicles: q = k v
+            writer.array("fd/density_requested", dens, "veh/km/lane")
             for s in SOURCES:
                 arr = np.array(fd[s])
                 writer.array(f"fd/{s}_speed", arr[:, 0], "m/s")

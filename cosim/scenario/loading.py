@@ -137,7 +137,7 @@ def _cross_checks(sc: Scenario) -> None:
         if not p.exists():
             raise ConfigError(src, "road.profile", sc.road.profile, f"measured profile file not found ({p})")
     if sc.traffic.source not in ("listed", "site") and sc.traffic.boundary == "periodic":
-        _check_density(sc)
+        check_density(sc)
     if sc.traffic.source == "site":  # every site file read and checked now (file, line, column)
         from cosim.scenario.site import check
 
@@ -153,8 +153,21 @@ def _cross_checks(sc: Scenario) -> None:
                               f"beyond the end of the road: position <= bridge length + road.exit = {end:g} m")
 
 
-def _check_density(sc: Scenario) -> None:
-    """A periodic ring must have room for the requested vehicles (lengths and gaps)."""
+def check_density(sc: Scenario, warn: bool = True) -> None:
+    """A periodic ring must have room for the requested vehicles (lengths and gaps; CA: cells).
+
+    Parameters
+    ----------
+    sc
+        The scenario (``traffic.density`` [veh/km/lane], its composition and ring).
+    warn
+        Log a warning when the whole number of vehicles placed gives a density more than 10 % off the request.
+
+    Raises
+    ------
+    ConfigError
+        ``traffic.density``: no vehicle would be placed, or the vehicles do not fit on the ring.
+    """
     t = sc.traffic
     ring = sc.path_length
     assert t.density is not None
@@ -165,7 +178,7 @@ def _check_density(sc: Scenario) -> None:
                           f"{n_lane * t.lanes:.2f} vehicles on the {ring:.1f} m ring of {t.lanes} lanes round to none: "
                           f"one vehicle needs at least {0.5 / (PER_KM * ring * t.lanes):.2f} veh/km/lane")
     got = total / (PER_KM * ring * t.lanes)
-    if abs(got - t.density) > 0.1 * t.density:
+    if warn and abs(got - t.density) > 0.1 * t.density:
         log.warning("traffic.density = %g veh/km/lane places %d vehicle%s on the %.1f m ring of %d lanes: %.3g "
                     "veh/km/lane", t.density, total, "" if total == 1 else "s", ring, t.lanes, got)
     if sc.traffic.source == "ca":
@@ -175,7 +188,7 @@ def _check_density(sc: Scenario) -> None:
         if need > cells:
             raise ConfigError(
                 sc.source, "traffic.density", t.density,
-                f"{n_lane:.1f} vehicles per lane of {mean_cells:.2f} cells on average need {need:.0f} cells; "
+                f"{n_lane:.1f} vehicles per lane of {mean_cells:.2f} cells on average need {need:.1f} cells; "
                 f"the ring has {cells} cells of {t.ca.cell_length} m",
             )
         return
