@@ -30,6 +30,7 @@ from cosim.pipeline.lockstep import CoupledRun, run_lockstep, start_coupled
 from cosim.pipeline.setup import (
     companion_outputs,
     NO_STRESS_WARNING,
+    listed_entry_warning,
     listed_overlap_warning,
     make_source,
     open_results,
@@ -184,8 +185,8 @@ def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
     time (every deck output is then the static state, and the fatigue is zero); an open road that delivered
     clearly less than the inflow asked for; modes of which none is a vertical bending mode; listed vehicles that
-    drive through each other; a static correction asked for on a modal-file bridge, which cannot have one (its
-    outputs are modal only)."""
+    drive through each other or appear on the deck after the start (a step load); a static correction asked for
+    on a modal-file bridge, which cannot have one (its outputs are modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
@@ -205,9 +206,10 @@ def run_warnings(run: CoupledRun) -> list[str]:
         out.append(f"none of the {len(kinds)} modes kept ({', '.join(sorted(set(kinds)))}) is a vertical bending "
                    "mode: the modal deck response to the wheel loads is close to zero (raise bridge.n_modes or "
                    "bridge.max_frequency; `cosim modes` lists the modes)")
-    overlap = listed_overlap_warning(run.scenario, run.inputs.path)
-    if overlap:
-        out.append(overlap)
+    for warn in (listed_overlap_warning, listed_entry_warning):
+        text = warn(run.scenario, run.inputs.path)
+        if text:
+            out.append(text)
     b = run.scenario.bridge
     if run.scenario.output.elements and not stress_computed(run.inputs.modal):
         out.append(NO_STRESS_WARNING)

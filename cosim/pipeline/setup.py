@@ -308,6 +308,30 @@ def listed_overlap_warning(scenario: Scenario, path: RoadPath) -> str | None:
             "listed vehicles keep their speeds and drive through each other (the loads superpose)")
 
 
+def listed_entry_warning(scenario: Scenario, path: RoadPath) -> str | None:
+    """The warning for a listed vehicle that appears after the start with an axle on the deck: its weight is
+    applied within one step (:func:`cosim.traffic.listed.first_entry_on_deck`), or None.
+
+    A warning, not an error: a step load is a legitimate verification case; a vehicle meant to cross the bridge
+    should enter on the approach road (or at ``enter = 0``, where the bridge starts at static equilibrium
+    under it)."""
+    if scenario.traffic.source != "listed":
+        return None
+    from cosim.traffic.listed import first_entry_on_deck
+
+    hit = first_entry_on_deck(scenario.traffic.vehicles, path, scenario.run.duration)
+    if hit is None:
+        return None
+    i, t, xs = hit
+    v = scenario.traffic.vehicles[i]
+    at = ", ".join(f"{x:.2f}" for x in xs)
+    return (f"traffic.vehicles[{i}] ({v.model}, position = {v.position:g} m, enter = {v.enter:g} s) appears on the "
+            f"deck at t = {t:.2f} s with {'an axle' if len(xs) == 1 else f'{len(xs)} axles'} at {at} m from the "
+            "bridge start: its weight is applied at once, a step load that swings the bridge up to twice its "
+            "static response; to cross the bridge, let it enter on the approach road (position < 0 by its length) "
+            "or at enter = 0 (the bridge starts at static equilibrium under the vehicles present)")
+
+
 def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
     fit on a plate or beam deck (a wheel off the deck loads nothing), ``output.points`` lie on the deck, the histories of ``output.nodes`` and
@@ -325,9 +349,10 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     _check_wheels_on_deck(scenario, width, kind)
-    overlap = listed_overlap_warning(scenario, path_on(scenario, mesh))
-    if overlap:
-        log.warning("%s: %s", scenario.source or "<scenario>", overlap)
+    for warn in (listed_overlap_warning, listed_entry_warning):
+        text = warn(scenario, path_on(scenario, mesh))
+        if text:
+            log.warning("%s: %s", scenario.source or "<scenario>", text)
     cfg = scenario.bridge
     if kind == "beam" and cfg.model == "beam" and cfg.section_modulus is None and scenario.output.elements:
         log.warning("%s: bridge.section_modulus: %s", scenario.source or "<scenario>", NO_STRESS_WARNING)

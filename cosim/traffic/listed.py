@@ -85,6 +85,37 @@ def first_overlap(vehicles: tuple[ListedVehicle, ...], path: RoadPath,
     return out
 
 
+def _axles_behind_front(model: str) -> np.ndarray:
+    """Distances of a listed model's axles behind its front axle [m] (0 for a point load)."""
+    if model in VERIFICATION_MODELS:
+        return np.zeros(1)
+    from cosim.vehicles.models import vehicle_model
+
+    wx = np.unique(np.round(np.asarray(vehicle_model(model).wheel_x, float), 9))
+    return wx - wx[0]
+
+
+def first_entry_on_deck(vehicles: tuple[ListedVehicle, ...], path: RoadPath,
+                        t_end: float) -> tuple[int, float, list[float]] | None:
+    """The first listed vehicle that appears after the start (``0 < enter < t_end``) with an axle on the deck:
+    ``(i, enter, x)`` with the positions of its axles on the deck [m from the bridge start], or None.
+
+    The bridge and the vehicles present at the start begin at static equilibrium; a vehicle appearing later
+    is placed at its own static equilibrium on a bridge that does not yet carry it, so an axle that appears
+    on the deck (``0 < x < path.bridge``; on a support it loads nothing) is a load applied at once: a step
+    load, which an undamped bridge answers with up to twice its static response.
+    """
+    out = None
+    for i, v in enumerate(vehicles):
+        if not 0.0 < v.enter < t_end:
+            continue
+        x = v.position - _axles_behind_front(v.model)
+        on = x[(x > 0.0) & (x < path.bridge)]
+        if len(on) and (out is None or v.enter < out[1]):
+            out = (i, float(v.enter), [float(a) for a in on])
+    return out
+
+
 @dataclass
 class ListedTraffic:
     """A :class:`~cosim.traffic.base.TrafficSource` of explicitly listed vehicles.
