@@ -247,3 +247,21 @@ def test_an_open_road_empty_at_the_start_stores_the_first_of_each_class(tmp_path
         assert not on[0] and on.any()
         assert t[on][0] == pytest.approx(row["t_enter"], abs=0.1 + 1e-9)  # from the traffic step it entered at
         assert np.nanmean(np.nansum(forces[on, j], axis=1)) == pytest.approx(row["mass"] * 9.81, rel=0.02)
+
+
+def test_listed_vehicles_record_the_mass_of_their_weight(tmp_path) -> None:
+    """A listed heavy truck scaled to 400 kN is 400 000 / 9.80665 = 40 789 kg (not its class's 30 676 kg) and a
+    100 kN moving force stands for 10 197 kg: the vehicles table and the mass on the bridge carry them."""
+    sc = tmp_path / "s.toml"
+    sc.write_text('[run]\nduration = 0.1\nwarmup = 0.0\n[bridge]\nmodel = "beam"\nspans = [25.0]\nn_modes = 4\n'
+                  '[road]\nroughness = "none"\napproach_length = 30.0\n[traffic]\nsource = "listed"\nlanes = 1\n'
+                  'step = 0.01\n[[traffic.vehicles]]\nmodel = "heavy_truck"\nweight = 400000.0\nspeed = 10.0\n'
+                  'position = 12.0\n[[traffic.vehicles]]\nmodel = "moving_force"\nweight = 100000.0\nspeed = 10.0\n'
+                  'position = 20.0\n[output]\nfigures = false\ndeck = false\n')
+    out = tmp_path / "r.h5"
+    assert main(["-q", "run", str(sc), "-o", str(out), "--no-report"]) == 0
+    with h5py.File(out, "r") as f:
+        mass = f["traffic/vehicles"]["mass"]
+        on_bridge = f["traffic/bridge_mass"][...]
+    np.testing.assert_allclose(mass, [400000.0 / 9.80665, 100000.0 / 9.80665], rtol=1e-12)
+    np.testing.assert_allclose(on_bridge, 500000.0 / 9.80665, rtol=1e-12)

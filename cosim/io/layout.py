@@ -554,7 +554,7 @@ VEHICLE_TABLE = _table("traffic/vehicles", "nveh", (
     Column("id", "i8", "-", "vehicle id"),
     Column("class", "S16", "-", "vehicle class"),
     Column("source_id", "S32", "-", "the traffic source's own id"),
-    Column("mass", "f8", "kg", "gross mass (NaN without a dynamic model)"),
+    Column("mass", "f8", "kg", "gross mass (a listed vehicle: its own model's, a moving force weight / g)"),
     Column("t_enter", "f8", "s", "first time on the path"),
     Column("t_exit", "f8", "s", "last time on the path; NaN if still on it at the end or on a ring"),
 ), "every vehicle seen, written at the end of the run", kinds=BOTH, when="complete")

@@ -61,6 +61,14 @@ def class_mass(name: str) -> float:
         return math.nan
 
 
+def _spec_mass(spec: object) -> float:
+    """Gross mass [kg] of an individually specified vehicle: a dynamic model's (a WIM record's), or the model a
+    listed entry builds (a library class scaled to its ``weight``; a moving force: ``weight / g``)."""
+    from cosim.vehicles.models import VehicleModel, vehicle_model
+
+    return float((spec if isinstance(spec, VehicleModel) else vehicle_model(spec)).mass)
+
+
 @dataclass
 class TrafficStats:
     """Running traffic statistics over the recorded period."""
@@ -204,7 +212,9 @@ class TrafficRecorder:
 
     def _own_values(self, frame: TrafficFrame) -> tuple[np.ndarray, np.ndarray]:
         """Length [m] and mass [kg] of every vehicle of ``frame``: its class's, or its own when the source
-        models it individually (a site vehicle that is a WIM record: its model's mass, SUMO's length)."""
+        models it individually (a site vehicle that is a WIM record: its model's mass, SUMO's length; a listed
+        vehicle: the mass of its own model, a library class scaled to its ``weight`` or a moving force's
+        ``weight / g``)."""
         from cosim.vehicles.models import VehicleModel
 
         own_length = getattr(self.source, "vehicle_length", None)
@@ -212,10 +222,10 @@ class TrafficRecorder:
             if vid not in self._own:
                 length, mass = float(self._len[c]), float(self._mass[c])
                 spec = self.source.vehicle_model_spec(vid)
-                if isinstance(spec, VehicleModel):
-                    mass = float(spec.mass)
-                    if own_length is not None:
-                        length = float(own_length(vid))
+                if spec is not None:
+                    mass = _spec_mass(spec)
+                if isinstance(spec, VehicleModel) and own_length is not None:
+                    length = float(own_length(vid))
                 self._own[vid] = (length, mass)
         if not len(frame):
             return np.zeros(0), np.zeros(0)
@@ -252,7 +262,11 @@ class TrafficRecorder:
         rows = np.empty(len(ids), dtype=L.VEHICLE_TABLE.column_dtype())
         for i, vid in enumerate(ids):
             cname, sid = info[vid]
-            mass = self._own[vid][1] if vid in self._own else self._mass[self.classes.index(cname)]
+            if vid in self._own:
+                mass = self._own[vid][1]
+            else:  # never recorded (a listed vehicle entering after the run): its own model's mass all the same
+                spec = self.source.vehicle_model_spec(vid)
+                mass = self._mass[self.classes.index(cname)] if spec is None else _spec_mass(spec)
             rows[i] = (vid, cname.encode(), sid.encode(), mass, self.t_enter.get(vid, math.nan), self._exit_time(vid))
         self._vehicles.append(rows)
         summary: dict[str, float] = dict(self.stats.summary(duration))
