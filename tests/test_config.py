@@ -117,11 +117,16 @@ def test_invalid_toml_and_missing_file(tmp_path) -> None:
 
 
 def test_density_check_uses_vehicle_lengths() -> None:
-    # all heavy trucks (16.5 m + 2.5 m gap) fit 52 veh/km but not 60
-    ok = scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "50.0"})
+    # all heavy trucks (16.5 m + 2.5 m gap) on the 223.7 m ring of 3 lanes: whole vehicles dealt to the lanes in
+    # turn, so the fullest lane holds ceil(round(223.7e-3 * 3 * k) / 3): 49 veh/km/lane are 33 vehicles, 11 a lane
+    # (209 m); 50 are 34, 12 in lane 0 (228 m), which do not fit although 50 x 19 m = 950 m < 1 km
+    ok = scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "49.0"})
     loads_scenario(ok, "ok.toml")
-    err = _err(scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": "60.0"}))
-    assert err.key == "traffic.density" and "60.0" in str(err)
+    for k in ("50.0", "60.0"):
+        err = _err(scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }", "density": k}))
+        assert err.key == "traffic.density" and k in str(err)
+    assert "12 vehicles in the fullest lane" in str(_err(scenario_text(traffic={"composition": "{ heavy_truck = 1.0 }",
+                                                                                 "density": "50.0"})))
 
 
 @dataclasses.dataclass(frozen=True)

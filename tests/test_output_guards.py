@@ -159,6 +159,21 @@ def test_an_implausible_measured_profile_is_reported(tmp_path, caplog) -> None:
     assert any("mm_as_m.csv" in r.getMessage() and "in metres" in r.getMessage() for r in caplog.records)
 
 
+def test_a_ring_whose_lanes_cannot_hold_the_vehicles_dealt_to_them_is_refused_before_any_work(tmp_path, capsys) -> None:
+    """Half heavy trucks (16.5 m + 2.5 m gap), half cars (4.5 m + 2.5 m) at 73 veh/km/lane on the 223.7 m ring of 3
+    lanes: 49 vehicles, 25 trucks and 24 cars, dealt to the lanes in the seed's shuffled order.  On average a lane
+    of 17 needs 17 x 13 m = 221 m and fits, but with seed 1 one lane is dealt more trucks than that and needs more
+    than the ring.  SUMO's placement said so only once the results file was created, naming no key; validate and
+    run name the file, traffic.density and the seed, and run writes nothing."""
+    sets = ["--set", "traffic.density=73.0", "--set", "traffic.composition={heavy_truck = 0.5, car = 0.5}"]
+    out = tmp_path / "r.h5"
+    for cmd in (["validate", str(PROTO), *sets], ["-q", "run", str(PROTO), *sets, "-o", str(out)]):
+        assert main(cmd) == 2
+        err = capsys.readouterr().err
+        assert f"{PROTO}" in err and "traffic.density = 73.0" in err and "run.seed = 1" in err, err
+    assert not any(tmp_path.iterdir())
+
+
 def test_scenario_checks_at_load(tmp_path, capsys, caplog) -> None:
     """A folder given as the scenario, a ring density that places no vehicle (and one that rounds far from
     what was asked), a listed vehicle placed beyond the end of the road: named at load, before any work."""

@@ -230,6 +230,7 @@ def prepare(scenario: Scenario) -> RunInputs:
     """
     from cosim.pipeline.bridge import modal_model_from_config
 
+    check_ring(scenario)  # (before the modes, which may take minutes to solve)
     modal = modal_model_from_config(scenario.bridge, scenario.base_dir)
     path = path_on(scenario, modal.mesh)
     check_deck(scenario, modal.mesh, modal.kind)
@@ -412,7 +413,8 @@ def _deck(scenario: Scenario):
 def validate_outputs(scenario: Scenario) -> None:
     """The checks of :func:`prepare` (and of the traffic source) that need no modes, for ``cosim validate``:
     output ids and points on the deck, the lanes fit (:func:`check_deck`), the tiled residual fits in memory,
-    listed vehicles can be built, a measured road profile reads, site traffic has the warm-up it needs."""
+    listed vehicles can be built, a measured road profile reads, site traffic has the warm-up it needs, every
+    lane of a SUMO ring holds the vehicles dealt to it."""
     mesh, kind = _deck(scenario)
     check_output_ids(scenario, mesh)
     check_deck(scenario, mesh, kind)
@@ -425,7 +427,17 @@ def validate_outputs(scenario: Scenario) -> None:
         from cosim.traffic.site import check_warmup
 
         check_warmup(scenario)
+    check_ring(scenario)
     check_max_frequency(scenario)
+
+
+def check_ring(scenario: Scenario) -> None:
+    """ConfigError (``traffic.density``) when a lane of a SUMO ring cannot hold the vehicles the run's seed deals
+    to it: the placements of :class:`~cosim.traffic.sumo.SumoTraffic`, made without starting SUMO."""
+    if scenario.traffic.source == "sumo" and scenario.traffic.boundary == "periodic":
+        from cosim.traffic.sumo import SumoTraffic
+
+        SumoTraffic(scenario)
 
 
 def check_max_frequency(scenario: Scenario) -> None:

@@ -153,6 +153,10 @@ def _cross_checks(sc: Scenario) -> None:
                               f"beyond the end of the road: position <= bridge length + road.exit = {end:g} m")
 
 
+RING_SLACK: float = 0.05
+"""Least free space [m] beyond every vehicle's length and min_gap on a SUMO ring (``ring_placements``)."""
+
+
 def check_density(sc: Scenario, warn: bool = True) -> None:
     """A periodic ring must have room for the requested vehicles (lengths and gaps; CA: cells).
 
@@ -196,12 +200,15 @@ def check_density(sc: Scenario, warn: bool = True) -> None:
     for c, share in t.composition.items():
         tt = library.traffic_type(c)
         mean_len += share * (tt.length + tt.min_gap)
-    need = n_lane * mean_len
-    if need > ring:
+    # SUMO deals the vehicles to the lanes in turn: the fullest lane holds ceil(total / lanes) of them, each at
+    # least RING_SLACK beyond its min_gap (cosim.traffic.sumo.ring_placements, which checks the seed's own deal)
+    fullest = -(-total // t.lanes)
+    need = fullest * mean_len
+    if need > ring - RING_SLACK * fullest:
         raise ConfigError(
             sc.source, "traffic.density", t.density,
-            f"{n_lane:.1f} vehicles per lane of {mean_len:.1f} m (length + min_gap) need {need:.0f} m; "
-            f"the ring is {ring:.1f} m long",
+            f"{total} vehicles dealt to {t.lanes} lanes are {fullest} vehicles in the fullest lane; of "
+            f"{mean_len:.1f} m (length + min_gap) on average they need {need:.1f} m; the ring is {ring:.1f} m long",
         )
 
 

@@ -56,8 +56,9 @@ import numpy as np
 
 from cosim.core import seeds
 from cosim.core import state as _state
-from cosim.core.errors import ResumeError, TrafficError
+from cosim.core.errors import ConfigError, ResumeError, TrafficError
 from cosim.road.path import RoadPath
+from cosim.scenario.loading import RING_SLACK
 from cosim.scenario.model import Scenario, SumoConfig
 from cosim.traffic.base import (
     FRAME_FIELDS,
@@ -152,9 +153,10 @@ def ring_placements(spec: NetworkSpec, density: float, shares: dict[str, float],
         types = [library.traffic_type(k) for k in lane_kinds]
         need = sum(t.length + t.min_gap for t in types)
         extra = (spec.ring_length - need) / len(types)
-        if extra < 0.05:
+        if extra < RING_SLACK:
             raise TrafficError(
-                f"lane {lane}: {len(types)} vehicles need {need:.1f} m of the {spec.ring_length:.1f} m ring"
+                f"lane {lane}: {len(types)} vehicles ({', '.join(f'{lane_kinds.count(n)} {n}' for n in shares if n in lane_kinds)}) "
+                f"need {need:.1f} m (length + min_gap) of the {spec.ring_length:.1f} m ring"
             )
         front = rng.uniform(0.0, spec.ring_length)
         for i, (k, t) in enumerate(zip(lane_kinds, types)):
@@ -223,6 +225,26 @@ class SumoTraffic:
         self.collisions = 0
         self._tele = self._coll = 0
         self.n_placed = 0
+        self._placements = self._ring() if self.path.periodic else None
+
+    def _ring(self) -> list[Placement]:
+        """The ring's placements (:func:`ring_placements`, the run's seed), made when the source is made: a lane
+        dealt more than it can hold is bad input, refused before any work.
+
+        Raises
+        ------
+        ConfigError
+            ``traffic.density``: the lane, its vehicles, the room they need and the seed.
+        """
+        tc = self.scenario.traffic
+        assert tc.density is not None
+        try:
+            return ring_placements(self.spec, tc.density, self._shares, seeds.generator(self.scenario.run.seed,
+                                                                                          "traffic"))
+        except TrafficError as exc:
+            raise ConfigError(self.scenario.source, "traffic.density", tc.density,
+                              f"{exc}: the vehicles are dealt to the lanes in an order drawn from run.seed = "
+                              f"{self.scenario.run.seed}; lower the density (or the share of long vehicles)") from None
 
     # -- what subclasses (site traffic) change -------------------------------
     def _disallow(self) -> tuple[tuple[int, str], ...]:
@@ -244,9 +266,7 @@ class SumoTraffic:
         net = build_network(self.spec, self.cache_dir)
         types = vtypes_for(list(self._shares), tc.sumo)
         if self.path.periodic:
-            assert tc.density is not None
-            rng = seeds.generator(self.scenario.run.seed, "traffic")
-            placements = ring_placements(self.spec, tc.density, self._shares, rng)
+            placements = self._placements if self._placements is not None else self._ring()
             self.n_placed = len(placements)
             rou = ring_routes(self.spec, types, placements, horizon, self.cache_dir)
         else:
