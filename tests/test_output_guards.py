@@ -174,6 +174,18 @@ def test_a_ring_whose_lanes_cannot_hold_the_vehicles_dealt_to_them_is_refused_be
     assert not any(tmp_path.iterdir())
 
 
+def test_a_ca_ring_whose_lanes_cannot_hold_the_vehicles_dealt_to_them_is_refused_by_validate(capsys) -> None:
+    """Half heavy trucks (3 cells of 7.5 m), half cars (1 cell) at 62 veh/km/lane on the CA ring of 30 cells a lane:
+    13.9 vehicles a lane of 2 cells on average need 27.7 cells and fit, but the seed's random placement gives one
+    lane 14 vehicles of 34 cells.  run refused it (naming traffic.density) after the modes; validate called it
+    valid."""
+    sets = ["--set", "traffic.source=ca", "--set", "traffic.step=1.0", "--set", "traffic.density=62.0",
+            "--set", "traffic.composition={heavy_truck = 0.5, car = 0.5}"]
+    assert main(["validate", str(PROTO), *sets]) == 2
+    err = capsys.readouterr().err
+    assert f"{PROTO}" in err and "traffic.density = 62.0" in err and "do not fit on the CA ring" in err, err
+
+
 def test_scenario_checks_at_load(tmp_path, capsys, caplog) -> None:
     """A folder given as the scenario, a ring density that places no vehicle (and one that rounds far from
     what was asked), a listed vehicle placed beyond the end of the road: named at load, before any work."""

@@ -432,12 +432,18 @@ def validate_outputs(scenario: Scenario) -> None:
 
 
 def check_ring(scenario: Scenario) -> None:
-    """ConfigError (``traffic.density``) when a lane of a SUMO ring cannot hold the vehicles the run's seed deals
-    to it: the placements of :class:`~cosim.traffic.sumo.SumoTraffic`, made without starting SUMO."""
-    if scenario.traffic.source == "sumo" and scenario.traffic.boundary == "periodic":
+    """ConfigError (``traffic.density``) when a lane of a ring cannot hold the vehicles the run's seed deals to
+    it: the placements of :class:`~cosim.traffic.sumo.SumoTraffic` (made without starting SUMO) or of the CA
+    (:class:`~cosim.traffic.ca.CATraffic`, its random placement, no warm-up)."""
+    t = scenario.traffic
+    if t.source == "sumo" and t.boundary == "periodic":
         from cosim.traffic.sumo import SumoTraffic
 
         SumoTraffic(scenario)
+    elif t.source == "ca":
+        from cosim.traffic.ca import CATraffic
+
+        CATraffic.from_scenario(scenario, seeds.generator(scenario.run.seed, "ca"))
 
 
 def check_max_frequency(scenario: Scenario) -> None:
