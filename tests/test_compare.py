@@ -103,3 +103,18 @@ def test_a_sweep_density_the_ring_cannot_hold_is_refused_before_any_run(tmp_path
         compare_traffic(sc, tmp_path, densities=np.array([20.0, 80.0]), duration=5.0, progress=False)
     assert str(info.value).startswith("--densities: densities = 80.0: ")
     assert not any(tmp_path.iterdir())  # nothing ran, nothing written
+
+
+def test_a_sweep_density_whose_deal_does_not_fit_a_lane_is_refused_before_any_run(tmp_path) -> None:
+    """Half heavy trucks (3 CA cells), half cars (1 cell) at 62 veh/km/lane: 13.9 vehicles a lane of 2 cells on
+    average need 27.7 of the CA ring's 30 cells, but the seed's random placement gives one lane 14 vehicles of 34
+    cells (the CA's placement, checked before any run)."""
+    from cosim.core.errors import ConfigError
+
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml",
+                       ["traffic.composition={heavy_truck = 0.5, car = 0.5}", "traffic.density=20.0"])
+    with pytest.raises(ConfigError) as info:
+        compare_traffic(sc, tmp_path, densities=np.array([30.0, 62.0]), duration=5.0, progress=False)
+    msg = str(info.value)
+    assert msg.startswith("--densities: densities = 62.0: ") and "do not fit on the CA ring" in msg, msg
+    assert not any(tmp_path.iterdir())

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from cosim.core.errors import ConfigError
 from cosim.core.units import HOUR, KMH_PER_MS, PER_KM, G
-from cosim.pipeline.setup import make_source, start_traffic, warmup_steps
+from cosim.pipeline.setup import check_ring, make_source, start_traffic, warmup_steps
 from cosim.response.traffic import class_length, class_mass
 from cosim.scenario.loading import check_density
 from cosim.scenario.model import Scenario, road_path
@@ -212,9 +212,9 @@ def collect(sc: Scenario, source: str, density: float, duration: float, progress
 
 
 def check_sweep(sc: Scenario, densities: np.ndarray, duration: float) -> None:
-    """Refuse, before any run, a density whose vehicles do not fit on the ring of SUMO or of the CA: the
-    scenario's own ``traffic.density`` (which the scenario's loading checked for its own source only) and every
-    density of the sweep.
+    """Refuse, before any run, a density whose vehicles do not fit on the ring of SUMO or of the CA (on average,
+    and as the seed deals them to the lanes): the scenario's own ``traffic.density`` (which the scenario's loading
+    checked for its own source only) and every density of the sweep.
 
     Raises
     ------
@@ -227,7 +227,9 @@ def check_sweep(sc: Scenario, densities: np.ndarray, duration: float) -> None:
     for where, key, d in asked:
         for s in SOURCES:
             try:
-                check_density(_scenario_for(sc, s, d, duration), warn=False)
+                s2 = _scenario_for(sc, s, d, duration)
+                check_density(s2, warn=False)
+                check_ring(s2)  # the seed's own deal of the vehicles to the lanes
             except ConfigError as exc:
                 raise ConfigError(where, key, d, f"{exc.message} (on the {s} ring of {sc.path_length:.1f} m, "
                                   f"which compare-traffic runs)") from None
