@@ -204,3 +204,15 @@ def test_a_duration_that_is_not_a_multiple_of_dt_is_refused() -> None:
         loads_scenario("[run]\nduration = 1.003\ndt = 0.002\n", source="s.toml")
     assert "run.duration" in str(err.value) and "1.003" in str(err.value) and "501.5 steps" in str(err.value)
     assert loads_scenario("[run]\nduration = 1.004\ndt = 0.002\n").run.duration == 1.004
+
+
+def test_a_plate_mesh_without_an_interior_node_is_refused() -> None:
+    """element_size = 20 m on the 10 x 12 m plate gives ceil(10 / 20) x ceil(12 / 20) = 1 x 1 elements: every node
+    lies on a supported edge, no free DOF is left (the modal solve raised a numpy traceback); 6 m gives 2 x 2, one
+    interior node, and loads."""
+    text = scenario_text(bridge={"model": '"plate"'}, **{"bridge.plate": {"element_size": "20.0"}})
+    err = _err(text)
+    assert err.key == "bridge.plate.element_size" and err.value == 20.0 and "1 x 1 elements" in str(err)
+    err = _err(scenario_text(bridge={"model": '"plate"'}, **{"bridge.plate": {"element_size": "10.5"}}))
+    assert "1 x 2 elements" in str(err)  # along x a single element: every node on a supported end
+    loads_scenario(scenario_text(bridge={"model": '"plate"'}, **{"bridge.plate": {"element_size": "6.0"}}), "ok.toml")

@@ -104,6 +104,13 @@ class BridgeConfig:
             out.append(("path", self.path, 'model = "modal-file" needs path = "FILE.h5"'))
         if self.model == "beam" and len(self.spans) == 0:
             out.append(("spans", self.spans, "a beam needs at least one span"))
+        if self.model == "plate" and min(self.plate.divisions) < 2:
+            p = self.plate
+            nx, ny = p.divisions
+            out.append(("plate.element_size", p.element_size,
+                        f"gives {nx} x {ny} elements on the {p.span:g} x {p.width:g} m plate: with one element along a "
+                        f"side every node lies on a supported edge and the plate has no free deflection; use at most "
+                        f"half the shorter side ({min(p.span, p.width) / 2:g} m)"))
         return out
 
     @property
