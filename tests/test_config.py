@@ -216,3 +216,22 @@ def test_a_plate_mesh_without_an_interior_node_is_refused() -> None:
     err = _err(scenario_text(bridge={"model": '"plate"'}, **{"bridge.plate": {"element_size": "10.5"}}))
     assert "1 x 2 elements" in str(err)  # along x a single element: every node on a supported end
     loads_scenario(scenario_text(bridge={"model": '"plate"'}, **{"bridge.plate": {"element_size": "6.0"}}), "ok.toml")
+
+
+@pytest.mark.parametrize("road, key, value", [("iri = 15.0", "road.iri", 15.0), ("iri = 6.0", "road.iri", 6.0),
+                                               ("age_years = 10.0\niri0 = 5.0", "road.age_years", 10.0)])
+def test_an_iri_that_eq_6a_turns_into_a_road_rougher_than_any_is_refused(road: str, key: str, value: float) -> None:
+    """Eq. 6a, phi0 = 6.1972e-9 exp(IRI / 0.428) + 2e-6, is an exponential fit: road.iri = 15 m/km gave phi0 =
+    6.1972e-9 e^35.05 = 1.03e7 m^3/cycle, a generated profile of IRI 2.8e6 m/km, and the run went on; 6 m/km gives
+    7.6e-3 (IRI 77 m/km, as sqrt(7.6e-3 / 3.2e-4) x 15.46).  Ten years from an initial IRI of 5 m/km (Eq. 6b:
+    1.04 e^0.23 x 5 = 6.5 m/km) the same.  The message names Eq. 6a and the phi0 whose profile has the IRI asked
+    for: 3.2e-4 (IRI / 15.46)^2 (the poor class's profile has 15.46 m/km), 3.0e-4 for 15 m/km."""
+    err = _err(f"[road]\n{road}\n")
+    assert err.key == key and err.value == value and "Eq. 6a" in str(err), str(err)
+    if key == "road.iri":
+        import re
+
+        suggested = float(re.search(r"road\.roughness = ([0-9.e+-]+)", str(err)).group(1))
+        assert suggested == pytest.approx(3.2e-4 * (value / 15.46) ** 2, rel=0.05)
+    for ok in ("iri = 4.0", "iri = 2.0", "age_years = 12.0"):  # 4 m/km: phi0 7.3e-5, a profile of 7.6 m/km
+        loads_scenario(f"[road]\n{ok}\n", "ok.toml")

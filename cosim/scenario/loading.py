@@ -84,18 +84,58 @@ def scenario_from_dict(
 def _implausible_roughness(sc: Scenario, source) -> None:
     """Warn when a numeric ``road.roughness`` is rougher than any road: its IRI (the golden car on the PSD of
     Eq. 5 over the band, :func:`cosim.road.iri.iri_of_psd`) above :data:`cosim.road.iri.IRI_IMPLAUSIBLE`.
-    A typo such as ``1e-2`` for ``1e-5`` then shows before the run, not as wheels flying off the road."""
+    A typo such as ``1e-2`` for ``1e-5`` then shows before the run, not as wheels flying off the road.
+
+    Raises
+    ------
+    ConfigError
+        ``road.iri`` (or ``road.age_years`` with ``iri0``: Eq. 6b) whose phi(n0) by Eq. 6a, an exponential fit,
+        gives a profile rougher than any road: the IRI asked for contradicts the road generated (15 m/km gave
+        1e7 m^3/cycle); the message gives the phi(n0) whose profile has that IRI.
+    """
     phi0 = sc.road.roughness
-    if not isinstance(phi0, float) or not phi0 > 0.0:
-        return
     from cosim.road.iri import IRI_IMPLAUSIBLE, iri_of_psd
     from cosim.road.roughness import psd
 
+    road = sc.road
+    if phi0 is None and (road.iri is not None or (road.age_years is not None and road.iri0 is not None)):
+        _implausible_eq_6a(sc, source)
+        return
+    if not isinstance(phi0, float) or not phi0 > 0.0:
+        return
     iri = iri_of_psd(lambda n: psd(n, phi0), sc.road.n_min, sc.road.n_max)
     if iri > IRI_IMPLAUSIBLE:
         log.warning("%s: road.roughness = %g m^3/cycle is an IRI of %.0f m/km, rougher than any road (above %g m/km; "
                     "the report's \"poor\" class is 3.2e-4, IRI 15 m/km): check the value", source or "<scenario>",
                     phi0, iri, IRI_IMPLAUSIBLE)
+
+
+def _implausible_eq_6a(sc: Scenario, source) -> None:
+    """ConfigError when the IRI of ``road.iri`` (or of Eq. 6b's ``road.age_years`` with ``iri0``) becomes, by
+    Eq. 6a, a phi(n0) whose generated profile is rougher than any road (see :func:`_implausible_roughness`)."""
+    from cosim.road.deterioration import iri_after
+    from cosim.road.iri import IRI_IMPLAUSIBLE, iri_of_psd
+    from cosim.road.roughness import psd
+    from cosim.scenario.model import resolve_phi0
+
+    road = sc.road
+    phi0, _ = resolve_phi0(road)
+    profile_iri = iri_of_psd(lambda n: psd(n, phi0), road.n_min, road.n_max)
+    if not profile_iri > IRI_IMPLAUSIBLE:
+        return
+    if road.iri is not None:
+        key, value, asked = "road.iri", road.iri, road.iri
+    else:
+        t = road.age_years
+        cesal = road.cesal if road.cesal is not None else (road.cesal_per_year or 0.0) * t
+        key, value, asked = "road.age_years", t, iri_after(t, road.iri0, road.eta, road.snc, cesal)
+    suggest = phi0 * (asked / profile_iri) ** 2  # a profile's IRI grows as sqrt(phi0)
+    raise ConfigError(
+        source, key, value,
+        f"Eq. 6a turns an IRI of {asked:.3g} m/km into phi(n0) = {phi0:.3g} m^3/cycle, whose generated profile has an "
+        f"IRI of {profile_iri:.3g} m/km, rougher than any road (above {IRI_IMPLAUSIBLE:g}): Eq. 6a is the report's "
+        f"exponential fit (IRI 2.65-4.64 m/km for its classes; docs/contact.md); for a profile of IRI {asked:.3g} m/km "
+        f"give road.roughness = {suggest:.2g} (a profile's IRI grows as the square root of phi(n0))")
 
 
 def _cross_checks(sc: Scenario) -> None:
