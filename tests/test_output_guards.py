@@ -167,7 +167,8 @@ def test_a_ring_whose_lanes_cannot_hold_the_vehicles_dealt_to_them_is_refused_be
     run name the file, traffic.density and the seed, and run writes nothing."""
     sets = ["--set", "traffic.density=73.0", "--set", "traffic.composition={heavy_truck = 0.5, car = 0.5}"]
     out = tmp_path / "r.h5"
-    for cmd in (["validate", str(PROTO), *sets], ["-q", "run", str(PROTO), *sets, "-o", str(out)]):
+    for cmd in (["validate", str(PROTO), *sets], ["-q", "run", str(PROTO), *sets, "-o", str(out)],
+                ["-q", "traffic", str(PROTO), *sets, "-o", str(out)]):
         assert main(cmd) == 2
         err = capsys.readouterr().err
         assert f"{PROTO}" in err and "traffic.density = 73.0" in err and "run.seed = 1" in err, err

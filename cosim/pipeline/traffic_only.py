@@ -13,6 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cosim.pipeline.setup import (
+    check_ring,
     companion_outputs,
     make_source,
     open_results,
@@ -58,6 +59,7 @@ def run_traffic(scenario: Scenario, output: Path | None = None, overwrite: bool 
                        companion_outputs(Path(output or scenario.run.output), want_figures, False))
     n_warm = warmup_steps(scenario)
     n_rec = round(scenario.run.duration / scenario.traffic.step)
+    check_ring(scenario)  # a lane that cannot hold its vehicles: refused before the results file is created
     writer = open_results(out, scenario, results_attrs(scenario, "traffic"), overwrite)
     source = make_source(scenario)
     try:
