@@ -154,8 +154,9 @@ def ring_placements(spec: NetworkSpec, density: float, shares: dict[str, float],
         need = sum(t.length + t.min_gap for t in types)
         extra = (spec.ring_length - need) / len(types)
         if extra < RING_SLACK:
+            counts = ", ".join(f"{lane_kinds.count(n)} {n}" for n in shares if n in lane_kinds)
             raise TrafficError(
-                f"lane {lane}: {len(types)} vehicles ({', '.join(f'{lane_kinds.count(n)} {n}' for n in shares if n in lane_kinds)}) "
+                f"lane {lane}: {len(types)} vehicles ({counts}) "
                 f"need {need:.1f} m (length + min_gap) of the {spec.ring_length:.1f} m ring"
             )
         front = rng.uniform(0.0, spec.ring_length)
