@@ -447,7 +447,8 @@ class OutputConfig:
         "mid-span centreline nodes otherwise)")
     elements: tuple[int, ...] | None = opt(
         None, "deck elements with full stress histories (default: the report's 1062, 1087, 1112 on the prototype)")
-    points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories", unit="m")
+    points: tuple[tuple[float, float], ...] = opt(factory=tuple, doc="[x, y] deck points with histories (modes only, "
+                                                  "no static correction: list nodes for exact ones)", unit="m")
     deck: bool = opt(True, "deck-wide outputs: envelopes of every node and element, EMTL at every node, fatigue "
                      "(false: only the selected histories; faster)")
     emtl_sampling: str = opt(
