@@ -350,8 +350,9 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
         raise ConfigError(scenario.source, "traffic.lanes", lanes,
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     _check_wheels_on_deck(scenario, width, kind)
+    path = path_on(scenario, mesh)
     for warn in (listed_overlap_warning, listed_entry_warning):
-        text = warn(scenario, path_on(scenario, mesh))
+        text = warn(scenario, path)
         if text:
             log.warning("%s: %s", scenario.source or "<scenario>", text)
     cfg = scenario.bridge
