@@ -107,6 +107,18 @@ def test_bad_study_files_name_the_file_the_axis_and_the_value() -> None:
     assert "traffic.composition" in str(e) and "traffic.density" in str(e) and "150" in str(e)
 
 
+def test_a_seed_whose_deal_overfills_a_lane_is_refused_at_load() -> None:
+    # 65 veh/km/lane of half heavy trucks fit the ring when dealt evenly (check_density passes for every run),
+    # but seed 3 deals 10 heavy trucks and 5 cars to one lane: 15 vehicles needing more than the 223.7 m ring
+    text = study_text("run.seed = [1, 3]", base="traffic.density = 65.0\n"
+                      "traffic.composition = { heavy_truck = 0.5, light_truck = 0.0, car = 0.5 }")
+    e = bad(text)
+    assert e.key == "traffic.density" and e.value == 65.0
+    assert "bad.toml" in str(e) and "run 1" in str(e) and "seed=3" in str(e) and "lane" in str(e)
+    assert "223.7 m ring" in str(e)
+    assert len(loads_study(text.replace("[1, 3]", "[1, 2]"), STUDIES / "x.toml").runs) == 2  # these seeds fit
+
+
 def test_cli_study_bad_file_exit_code_2(tmp_path, capsys) -> None:
     from cosim.cli.main import main
 

@@ -24,7 +24,8 @@
 Every run's scenario is built and validated here, before any run starts; a bad axis, value or
 combination raises :class:`~cosim.core.errors.ConfigError` naming the study file, the axis and
 the value.  A ``tabulate`` given in the file is checked against the runs too (:func:`check_tabulate`): a
-node or element the deck mesh lacks, or a vehicle class no run has, would only give an empty column.
+node or element the deck mesh lacks, or a vehicle class no run has, would only give an empty column.  A ring
+run whose seed deals more vehicles to a lane than it holds is refused too (:func:`check_rings`).
 A run is identified by the SHA-256 of its effective scenario
 (:meth:`~cosim.scenario.model.Scenario.to_toml`): its results file is ``runs/<key>.h5`` in the
 study folder, so a rerun finds the runs already done whatever their order in the file.
@@ -410,10 +411,34 @@ def loads_study(text: str, path: str | Path, overrides: tuple[str, ...] | list[s
                                   f"runs {other.index} ({other.label}) and {run.index} are the same scenario")
             seen[run.key] = run
             runs.append(run)
+    check_rings(runs, src)
     if "tabulate" in data.get("study", {}):  # the defaults name the prototype's nodes: any bridge may leave them empty
         check_tabulate(cfg.tabulate, [r.scenario for r in runs], src)
     out = Path(output) if output is not None else Path(cfg.output or f"results/{cfg.name or path.stem}")
     return Study(path, text, cfg, base_src, tuple(axes), tuple(runs), out, tuple(overrides))
+
+
+def check_rings(runs: list[StudyRun], source: str | Path) -> None:
+    """Refuse a run whose ring cannot hold the vehicles its own seed deals to a lane.
+
+    :func:`cosim.scenario.loading.check_density` (part of every scenario's validation) checks the evenest
+    deal; the run's seed decides the actual one, so with long vehicles near the limit one seed of a study can
+    overfill a lane that another fills.  :func:`cosim.pipeline.setup.check_ring` makes that seed's placements
+    (no SUMO is started; under a millisecond a run), so such a run is refused here, before any run starts,
+    instead of failing as a run.
+
+    Raises
+    ------
+    ConfigError
+        ``traffic.density``, naming the study file, the run's axis values and seed, the lane and its vehicles.
+    """
+    from cosim.pipeline.setup import check_ring
+
+    for run in runs:
+        try:
+            check_ring(run.scenario)
+        except ConfigError as exc:
+            raise ConfigError(f"{source} (run {run.index}: {run.label})", exc.key, exc.value, exc.message) from None
 
 
 def _mesh_key(sc: Scenario) -> str:
