@@ -42,6 +42,7 @@ from cosim.pipeline.setup import (
 from cosim.pipeline.stop import interrupt_in
 from cosim.response.recorders import ResponseRecorder
 from cosim.scenario.model import Scenario
+from cosim.scenario.time_step import time_step_warning
 
 log = logging.getLogger(__name__)
 
@@ -185,8 +186,9 @@ def run_warnings(run: CoupledRun) -> list[str]:
     """What a user must know about a finished run: a bridge that carried no vehicle during the recorded
     time (every deck output is then the static state, and the fatigue is zero); an open road that delivered
     clearly less than the inflow asked for; modes of which none is a vertical bending mode; listed vehicles that
-    drive through each other or appear on the deck after the start (a step load); a static correction asked for
-    on a modal-file bridge, which cannot have one (its outputs are modal only)."""
+    drive through each other or appear on the deck after the start (a step load); a ``run.dt`` too coarse for the
+    road's roughness; a static correction asked for on a modal-file bridge, which cannot have one (its outputs are
+    modal only)."""
     out = []
     if run.stats.steps_with_load == 0:
         out.append(f"no vehicle was on the bridge during the recorded {run.scenario.run.duration:g} s: the deck "
@@ -206,8 +208,8 @@ def run_warnings(run: CoupledRun) -> list[str]:
         out.append(f"none of the {len(kinds)} modes kept ({', '.join(sorted(set(kinds)))}) is a vertical bending "
                    "mode: the modal deck response to the wheel loads is close to zero (raise bridge.n_modes or "
                    "bridge.max_frequency; `cosim modes` lists the modes)")
-    for warn in (listed_overlap_warning, listed_entry_warning):
-        text = warn(run.scenario, run.inputs.path)
+    for text in (listed_overlap_warning(run.scenario, run.inputs.path),
+                 listed_entry_warning(run.scenario, run.inputs.path), time_step_warning(run.scenario)):
         if text:
             out.append(text)
     b = run.scenario.bridge

@@ -24,6 +24,7 @@ from cosim.io import layout as L
 from cosim.road.path import RoadPath
 from cosim.road.roughness import RoadProfile
 from cosim.scenario.model import RoadConfig, Scenario, resolve_phi0, road_path
+from cosim.scenario.time_step import time_step_warning
 from cosim.traffic.base import TrafficSource
 from cosim.vehicles.models import VehicleModel, vehicle_model
 
@@ -337,7 +338,9 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
     """What the deck mesh decides, checked before any long work (:func:`prepare`, ``cosim validate``): the lanes
     fit on a plate or beam deck (a wheel off the deck loads nothing), ``output.points`` lie on the deck, the histories of ``output.nodes`` and
     ``output.elements`` fit in memory (:func:`cosim.pipeline.bridge.check_history_memory`), and the tiled
-    residual (``bridge.correction_tile``) fits in memory.
+    residual (``bridge.correction_tile``) fits in memory.  Logs the warnings a user should see before the run:
+    listed vehicles that overlap or appear on the deck, a ``run.dt`` too coarse for the road's roughness
+    (:func:`cosim.scenario.time_step.time_step_warning`).
 
     Raises
     ------
@@ -351,8 +354,8 @@ def check_deck(scenario: Scenario, mesh, kind: str) -> None:
                           f"{lanes} lanes of {lane_width} m do not fit on the {width:.2f} m deck")
     _check_wheels_on_deck(scenario, width, kind)
     path = path_on(scenario, mesh)
-    for warn in (listed_overlap_warning, listed_entry_warning):
-        text = warn(scenario, path)
+    for text in (listed_overlap_warning(scenario, path), listed_entry_warning(scenario, path),
+                 time_step_warning(scenario)):
         if text:
             log.warning("%s: %s", scenario.source or "<scenario>", text)
     cfg = scenario.bridge

@@ -38,7 +38,9 @@ class RunConfig:
     name: str = opt("cosim-run", "name of the run (used in titles and the report)")
     duration: float = opt(60.0, "recorded, coupled simulation time", unit="s", min=0.0, min_open=True)
     warmup: float = opt(120.0, "traffic-only warm-up before coupling starts", unit="s", min=0.0)
-    dt: float = opt(0.002, "structural time step", unit="s", min=0.0, min_open=True, max=0.1)
+    dt: float = opt(0.002, "structural time step (warned about below 5 steps over the shortest roughness "
+                    "wavelength at the highest speed; 1 ms for fatigue on poor roads: docs/time_step.md)", unit="s",
+                    min=0.0, min_open=True, max=0.1)
     seed: int = opt(1, "master random seed (every component derives its own generator)", min=0, max=2**63 - 1)
     output: str = opt("results/cosim-run.h5", "results file (relative to the working directory)")
     checkpoint_every: float = opt(60.0, "simulated time between checkpoints of the run's state next to the results "
