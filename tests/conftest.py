@@ -15,9 +15,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="session", autouse=True)
 def _cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Keep generated SUMO files and modal caches out of the user's cache."""
+    """Keep generated SUMO files and modal caches out of the user's cache.
+
+    The pytest-xdist workers of one session share the folder (``cosim-cache`` beside their own base temporary
+    folders), so the prototype's modes and residuals are built once per session, not once per worker.  Every
+    cache file is written under a temporary name and renamed when complete, so two workers that build the same
+    file at once both end with a whole file (the same bits: the same machine and BLAS threads)."""
     if "COSIM_CACHE_DIR" not in os.environ:
-        path = tmp_path_factory.mktemp("cosim-cache")
+        base = tmp_path_factory.getbasetemp()
+        path = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "cosim-cache"
+        path.mkdir(exist_ok=True)
         os.environ["COSIM_CACHE_DIR"] = str(path)
     return Path(os.environ["COSIM_CACHE_DIR"])
 
