@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from cosim.io import layout as L
-from cosim.site.compare import summary
+from cosim.site.compare import MIN_SPEED_SAMPLE, summary
 from cosim.site.trucks import fhwa_class
 
 log = logging.getLogger(__name__)
@@ -75,14 +75,39 @@ class SiteOutputs:
                               fit_speed_mean_rel_max_30=s["speed_mean_rel_max_30"],
                               fit_gross_weight_ks=s["gross_weight_ks"],
                               fit_n_heavy=int(s["n_heavy_sim"]) if np.isfinite(s["n_heavy_sim"]) else 0)
-        log.info("site fit: GEH < 5 for %.1f %% of %d lane x class x interval counts, total flow %+.2f %%, "
-                 "speed means within %.1f %% (%.1f %% where 30 or more vehicles), gross weight KS D %.3f "
-                 "(%s heavy vehicles)",
-                 100 * s["geh_share_below_5"], int(s["n_cells"]) if np.isfinite(s["n_cells"]) else 0,
-                 100 * s["total_flow"], 100 * s["speed_mean_rel_max"], 100 * s["speed_mean_rel_max_30"],
-                 s["gross_weight_ks"],
-                 int(s["n_heavy_sim"]) if np.isfinite(s["n_heavy_sim"]) else 0)
+        log.info("site fit: %s", fit_message(s))
         return s
+
+
+def fit_message(s: dict[str, float]) -> str:
+    """The headline numbers of a fit (:func:`cosim.site.compare.summary`) as one line for the log.
+
+    A measure the recorded time cannot give (no count interval wholly inside it, no lane and class with
+    :data:`~cosim.site.compare.MIN_SPEED_SAMPLE` vehicles, no heavy vehicle at the bridge: a short or
+    night-time window) is said in words, never printed as ``nan``.
+    """
+    parts = []
+    n_cells = int(s["n_cells"]) if np.isfinite(s["n_cells"]) else 0
+    if n_cells and np.isfinite(s["geh_share_below_5"]):
+        parts.append(f"GEH < 5 for {100 * s['geh_share_below_5']:.1f} % of {n_cells} lane x class x interval counts")
+    else:
+        parts.append("no count interval lies wholly inside the recorded time (no GEH)")
+    if np.isfinite(s["total_flow"]):
+        parts.append(f"total flow {100 * s['total_flow']:+.2f} %")
+    if np.isfinite(s["speed_mean_rel_max"]):
+        big = (f"{100 * s['speed_mean_rel_max_30']:.1f} % where {MIN_SPEED_SAMPLE} or more vehicles"
+               if np.isfinite(s["speed_mean_rel_max_30"]) else f"no lane and class with {MIN_SPEED_SAMPLE} vehicles")
+        parts.append(f"speed means within {100 * s['speed_mean_rel_max']:.1f} % ({big})")
+    else:
+        parts.append("no speeds to compare")
+    n_heavy = int(s["n_heavy_sim"]) if np.isfinite(s["n_heavy_sim"]) else 0
+    if not np.isfinite(s["n_heavy_site"]):  # no WIM records: library heavy trucks, nothing to weigh them against
+        parts.append("no WIM records to compare the heavy vehicles' weights with")
+    elif n_heavy and np.isfinite(s["gross_weight_ks"]):
+        parts.append(f"gross weight KS D {s['gross_weight_ks']:.3f} ({n_heavy} heavy vehicles)")
+    else:
+        parts.append("no heavy vehicle crossed (no gross-weight KS D)")
+    return ", ".join(parts)
 
 
 def site_outputs(writer: Any, source: Any) -> SiteOutputs | None:

@@ -245,16 +245,21 @@ def _site_fit(fit: np.ndarray, ta: dict[str, Any], figs: dict[str, Path]) -> str
     head: list[tuple[str, Any]] = []
     if len(share):
         head.append((f"counts with GEH < {GEH_LIMIT:g}", f"{100 * share['statistic'][0]:.1f} % of {share['n_site'][0]}"))
+    else:  # a window shorter than a count interval, or across parts of two
+        head.append((f"counts with GEH < {GEH_LIMIT:g}",
+                     "none compared: no count interval lies wholly inside the recorded time"))
     if len(total):
         head.append(("vehicles simulated / counted", (f"{total['n_sim'][0]} / {total['n_site'][0]} "
                                                       f"({100 * total['statistic'][0]:+.2f} %)")))
     g = rows("gross_weight_ks")
+    no_heavy = len(g) and (g["n_sim"][0] <= 0 or not np.isfinite(g["statistic"][0]))
     if len(g):
-        head.append(("heavy-vehicle gross weight, KS D", (f"{g['statistic'][0]:.3f} ({g['n_sim'][0]} vehicles "
-                                                          f"against {g['n_site'][0]} WIM records)")))
+        head.append(("heavy-vehicle gross weight, KS D",
+                     f"none: no heavy vehicle crossed in the recorded time ({g['n_site'][0]} WIM records)" if no_heavy
+                     else f"{g['statistic'][0]:.3f} ({g['n_sim'][0]} vehicles against {g['n_site'][0]} WIM records)"))
     a = rows("axle_count_ks")
     if len(a):
-        head.append(("axle count, KS D", f"{a['statistic'][0]:.3f}"))
+        head.append(("axle count, KS D", "none: no heavy vehicle crossed" if no_heavy else f(a["statistic"][0], ".3f")))
     sk = rows("wim_skipped")
     if len(sk):
         head.append(("WIM records skipped (unrepresentable)", f"{int(sk['statistic'][0])} of {sk['n_site'][0]}"))

@@ -167,10 +167,15 @@ def weight_figure(fit: np.ndarray, det: np.ndarray, site_wim: np.ndarray) -> Fig
     for x, lab, col in ((np.sort(ref), "WIM records", "k"), (np.sort(sim), "simulated", "tab:red")):
         if len(x):
             a2.step(x, np.arange(1, len(x) + 1) / len(x), where="post", color=col, label=lab)
+    if len(sim) == 0:
+        a1.text(0.5, 0.5, "no heavy vehicle crossed\nin the recorded time", ha="center", va="center",
+                transform=a1.transAxes, bbox={"facecolor": "white", "edgecolor": "0.5"})
     r = _rows(fit, "gross_weight_ks")
     title = "distribution function"
-    if len(r):
+    if len(r) and np.isfinite(r["statistic"][0]):
         title += f": KS D = {r['statistic'][0]:.3f}"
+    elif len(sim) == 0:
+        title += ": no heavy vehicle to compare"
     a2.set(xlabel="gross weight [kN]", ylabel="cumulative share [-]", title=title, ylim=(0, 1))
     a2.legend(fontsize=8)
     rows = _rows(fit, "axle_count_share")
@@ -182,7 +187,8 @@ def weight_figure(fit: np.ndarray, det: np.ndarray, site_wim: np.ndarray) -> Fig
         a3.set_xticks(k)
         ks = _rows(fit, "axle_count_ks")
         a3.set(xlabel="axles [-]", ylabel="share [-]",
-               title="axle count" + (f": KS D = {ks['statistic'][0]:.3f}" if len(ks) else ""))
+               title="axle count" + (f": KS D = {ks['statistic'][0]:.3f}" if len(ks) and np.isfinite(ks["statistic"][0])
+                                     else ": no heavy vehicle to compare" if len(sim) == 0 else ""))
         a3.legend(fontsize=8)
     return fig
 

@@ -1,0 +1,97 @@
+"""Site traffic at the edges a user meets: a night-time window with no heavy vehicle and no whole count interval,
+mismatched units, a counts file that leaves a lane out (the real SUMO and the shipped example's files)."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from cosim.io.reader import Results
+from cosim.pipeline.traffic_only import run_traffic
+from cosim.scenario.loading import load_scenario
+
+pytestmark = pytest.mark.sumo
+
+SITE = ROOT / "scenarios" / "site.toml"
+
+
+@pytest.fixture(scope="module")
+def last_minute(tmp_path_factory):
+    """``cosim traffic`` of the example's last minute, 23:59-24:00: a car or two, no heavy vehicle, and no count
+    interval wholly inside the window (the log records are kept)."""
+    out = tmp_path_factory.mktemp("site_edges") / "last_minute.h5"
+    sc = load_scenario(SITE, ['traffic.site.start="23:59"', "run.duration=60.0", "run.warmup=60.0"])
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler()
+    handler.emit = records.append  # type: ignore[method-assign]
+    logger = logging.getLogger("cosim.pipeline.site")
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        path = run_traffic(sc, out, progress=False, figures=False)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    return path, [r.getMessage() for r in records]
+
+
+def _fit_line(sc, out) -> str:
+    """The "site fit:" log line of ``cosim traffic`` of ``sc`` into ``out``."""
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler()
+    handler.emit = records.append  # type: ignore[method-assign]
+    logger = logging.getLogger("cosim.pipeline.site")
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        run_traffic(sc, out, progress=False, figures=False)
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    return next(r.getMessage() for r in records if r.getMessage().startswith("site fit:"))
+
+
+def test_a_site_without_wim_records_is_not_said_to_have_no_heavy_vehicle(tmp_path) -> None:
+    """Counts alone (no speeds, no WIM file): the heavy vehicles are library trucks and cross the bridge, but there
+    are no records to weigh them against; the log line says that, not "no heavy vehicle crossed" nor "nan"."""
+    site = ROOT / "scenarios" / "site"
+    toml = tmp_path / "counts_only.toml"
+    toml.write_text(f'format_version = 1\n[run]\nduration = 900.0\nwarmup = 60.0\n[traffic]\nsource = "site"\n'
+                    f'lanes = 3\nspeed_limit = 22.22\n[traffic.site]\ncounts = "{(site / "counts.csv").as_posix()}"\n'
+                    'start = "07:00"\n[output]\ntrajectories = false\n')
+    out = tmp_path / "counts_only.h5"
+    line = _fit_line(load_scenario(toml), out)
+    with Results(out) as res:
+        cls = res.detections["class"]
+    assert np.sum(cls == b"heavy_truck") > 0  # library heavy trucks did cross
+    assert "no WIM records" in line and "no heavy vehicle crossed" not in line and "nan" not in line.lower(), line
+
+
+def test_a_window_without_heavy_vehicles_says_so_instead_of_nan(last_minute, tmp_path) -> None:
+    """The fit of a window no count interval lies inside and no heavy vehicle crossed: the log line, the report and
+    the weight figure say what is missing; before, they printed "GEH < 5 for nan % of 0 ...", "KS D nan"."""
+    from cosim.viz.report import write_report
+    from cosim.viz.site import weight_figure
+
+    path, messages = last_minute
+    with Results(path) as res:
+        fit, det, wim = res.traffic_fit, res.detections, res.site_wim
+        assert res.group_attrs("traffic")["fit_n_heavy"] == 0
+        assert not np.any(det["wim"] == 1)  # no heavy vehicle crossed
+        fig = weight_figure(fit, det, wim)
+    line = next(m for m in messages if m.startswith("site fit:"))
+    assert "nan" not in line.lower(), line
+    assert "no count interval lies wholly inside the recorded time" in line and "no heavy vehicle crossed" in line
+    titles = [ax.get_title() for ax in fig.axes]
+    assert not any("nan" in t for t in titles), titles
+    assert "no heavy vehicle" in titles[1]
+    page = write_report(path, tmp_path).read_text()
+    fit_part = page[page.index("Fit to the site data"):page.index("Speeds at the bridge entrance")]
+    assert "nan" not in fit_part, fit_part
+    assert "no heavy vehicle crossed in the recorded time" in fit_part
+    assert "no count interval lies wholly inside the recorded time" in fit_part
