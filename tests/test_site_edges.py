@@ -95,3 +95,21 @@ def test_a_window_without_heavy_vehicles_says_so_instead_of_nan(last_minute, tmp
     assert "nan" not in fit_part, fit_part
     assert "no heavy vehicle crossed in the recorded time" in fit_part
     assert "no count interval lies wholly inside the recorded time" in fit_part
+
+
+def test_the_speed_sd_of_a_single_vehicle_is_not_zero(last_minute, tmp_path) -> None:
+    """A lane and class with one vehicle at the bridge has no sample standard deviation: the fit stores NaN and the
+    report shows '-' (before: 0 m/s, a perfectly uniform speed, beside the site's 2.2 m/s)."""
+    from cosim.viz.report import write_report
+
+    path, _ = last_minute
+    with Results(path) as res:
+        fit = res.traffic_fit
+    sd = fit[fit["metric"] == b"speed_sd"]
+    one = sd[sd["n_sim"] == 1]
+    assert len(one), sd  # the last minute has single vehicles
+    assert np.all(np.isnan(one["sim"])) and np.all(np.isnan(one["statistic"]))
+    assert np.all(np.isfinite(one["site"]) & (one["site"] > 0))  # the site's spread is known
+    page = write_report(path, tmp_path).read_text()
+    speeds = page[page.index("Speeds at the bridge entrance"):page.index("Lane shares per class")]
+    assert "<td>0</td>" not in speeds, speeds

@@ -143,7 +143,7 @@ def site_fit(site: SiteData, det: Detections, t_start: float, t_end: float, wim_
     for (lane, cls), v in site_speeds.items():
         j = code[cls]
         if not np.isfinite(mean[lane, j]):
-            mean[lane, j], sd[lane, j] = float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+            mean[lane, j], sd[lane, j] = float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else np.nan
     parts.append(F.speed_fit(classes, mean, sd, sim_speeds, site_speeds))
     # heavy vehicles
     if ref:

@@ -173,8 +173,8 @@ def speed_fit(classes: Sequence[str], site_mean: np.ndarray, site_sd: np.ndarray
     Returns
     -------
     For every (lane, class) with site data and simulated speeds: ``speed_mean``
-    and ``speed_sd`` (``statistic`` = sim - site [m/s]) and ``speed_ks``
-    (``statistic`` = D).
+    and ``speed_sd`` (``statistic`` = sim - site [m/s]; the sample sd, NaN
+    for a single vehicle) and ``speed_ks`` (``statistic`` = D).
     """
     out = []
     nl = site_mean.shape[0]
@@ -193,7 +193,7 @@ def speed_fit(classes: Sequence[str], site_mean: np.ndarray, site_sd: np.ndarray
                 n_site = len(samples)
             else:
                 d = ks_normal(v, site_mean[lane, j], site_sd[lane, j])
-            sim_sd = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+            sim_sd = float(v.std(ddof=1)) if len(v) > 1 else np.nan  # no spread of one vehicle
             for i, (name, s, m) in enumerate((("speed_mean", site_mean[lane, j], float(v.mean())),
                                               ("speed_sd", site_sd[lane, j], sim_sd))):
                 r[i]["metric"] = name.encode()
