@@ -113,3 +113,20 @@ def test_the_speed_sd_of_a_single_vehicle_is_not_zero(last_minute, tmp_path) -> 
     page = write_report(path, tmp_path).read_text()
     speeds = page[page.index("Speeds at the bridge entrance"):page.index("Lane shares per class")]
     assert "<td>0</td>" not in speeds, speeds
+
+
+def test_wim_speeds_in_km_h_read_as_m_s_are_refused(tmp_path) -> None:
+    """The example's WIM file with its units line saying m/s for its km/h speeds: refused at load, naming the file,
+    the column and the median (before: valid, and every heavy vehicle drove at 67-69 m/s, 250 km/h, over the bridge
+    while the site's limit is 22 m/s)."""
+    from cosim.core.errors import ConfigError
+
+    text = (ROOT / "scenarios" / "site" / "wim.csv").read_text()
+    assert "# units: weight=kN length=m speed=km/h" in text
+    wim = tmp_path / "wim.csv"
+    wim.write_text(text.replace("speed=km/h", "speed=m/s"))
+    with pytest.raises(ConfigError) as e:
+        load_scenario(SITE, [f'traffic.site.wim="{wim.as_posix()}"', "run.duration=60.0"])
+    msg = str(e.value)
+    assert str(wim) in msg and "speed = " in msg and "km/h" in msg, msg
+    assert 60.0 < float(msg.split("speed = ")[1].split(":")[0]) < 90.0  # the trucks' median, 75 km/h as a number

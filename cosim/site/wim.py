@@ -177,16 +177,31 @@ MIN_MEDIAN_GROSS: float = 5.0e3
 weighs 100-400 kN; kilonewtons read as newtons give a few hundred)."""
 
 
+MAX_MEDIAN_SPEED: float = 55.0
+"""Median speed [m/s] (198 km/h) above which a WIM file's speeds are taken to be in the wrong unit (km/h read as
+m/s turn a truck's 75 km/h into 270 km/h; as :data:`cosim.site.speeds.MAX_MEAN_SPEED` for spot speeds)."""
+
+
+def _median(values: Sequence[float]) -> float:
+    v = sorted(values)
+    return 0.5 * (v[(len(v) - 1) // 2] + v[len(v) // 2])
+
+
 def finish(source: str, n_lanes: int, records: Sequence[WimRecord]) -> WimData:
-    """Wrap the checked records of a file; an empty file, or one whose weights cannot be in newtons, is an error."""
+    """Wrap the checked records of a file; an empty file, or one whose weights cannot be in newtons or whose
+    speeds cannot be in m/s, is an error."""
     if not records:
         raise ConfigError(source, "records", 0, "the WIM file has no records")
-    weights = sorted(r.gross_weight for r in records)
-    median = 0.5 * (weights[(len(weights) - 1) // 2] + weights[len(weights) // 2])
+    median = _median([r.gross_weight for r in records])
     if median < MIN_MEDIAN_GROSS:
         raise ConfigError(source, "gross_weight", median,
                           f"the median gross weight is {median:.4g} N, not a road vehicle's (trucks weigh 100-400 kN): "
                           "are the weights in kN? Say so with a '# units: weight=kN' line or gross_weight[kN]")
+    speed = _median([r.speed for r in records])
+    if speed > MAX_MEDIAN_SPEED:
+        raise ConfigError(source, "speed", speed,
+                          f"the median speed is {speed:.4g} m/s ({3.6 * speed:.0f} km/h), not a road vehicle's: "
+                          "are the speeds in km/h? Say so with a '# units: speed=km/h' line or speed[km/h]")
     return WimData(source, n_lanes, tuple(records))
 
 
