@@ -130,3 +130,18 @@ def test_wim_speeds_in_km_h_read_as_m_s_are_refused(tmp_path) -> None:
     msg = str(e.value)
     assert str(wim) in msg and "speed = " in msg and "km/h" in msg, msg
     assert 60.0 < float(msg.split("speed = ")[1].split(":")[0]) < 90.0  # the trucks' median, 75 km/h as a number
+
+
+def test_the_report_of_a_traffic_only_run_claims_no_smooth_road(last_minute, tmp_path) -> None:
+    """``cosim report`` of a ``cosim traffic`` file (site.toml: roughness "good"): the road section says the run had
+    no road; before it said "Smooth road (no roughness)"."""
+    from cosim.viz.report import write_report
+
+    path, _ = last_minute
+    with Results(path) as res:
+        assert res.attrs["kind"] == "traffic"
+    page = write_report(path, tmp_path).read_text()
+    road = page[page.index('<section id="wheels">'):]
+    road = road[:road.index("</section>")]
+    assert "Smooth road" not in road, road
+    assert "traffic-only run" in road

@@ -394,8 +394,12 @@ def _wheels(res: Results) -> str:
             ("tyre footprint (road.footprint)", (f"{road.get('footprint')}: contact lengths "
              f"{', '.join(f'{x:g}' for x in np.atleast_1d(road.get('footprint_lengths', [])))} m")),
         ]))
-    else:
+    elif res.attrs.get("kind") == "traffic":  # the traffic alone: no road profile, no tyres
+        return _missing("the road profile and the dynamic wheel loads (a traffic-only run)")
+    elif res.attrs.get("roughness_label") == "none":
         out.append("<p>Smooth road (no roughness).</p>")
+    else:
+        out.append(_missing("the road profile (/road)"))
     cls = res.get(L.WL_CLASSES)
     if cls is None:
         return "".join(out) + _missing("dynamic wheel loads (/wheel_loads)")
