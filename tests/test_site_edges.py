@@ -145,3 +145,26 @@ def test_the_report_of_a_traffic_only_run_claims_no_smooth_road(last_minute, tmp
     road = road[:road.index("</section>")]
     assert "Smooth road" not in road, road
     assert "traffic-only run" in road
+
+
+@pytest.mark.parametrize("drop_lane, lanes", [(3, 3), (None, 4)])
+def test_a_lane_the_counts_never_name_is_warned_about(tmp_path, caplog, drop_lane, lanes) -> None:
+    """The example's counts without lane 3's lines, or with ``traffic.lanes = 4`` on its three lanes: the scenario
+    loads (a lane may be empty) but the log names the file and the lane that no vehicle will use; before, nothing
+    said so.  The example as shipped gives no such warning."""
+    site = ROOT / "scenarios" / "site"
+    counts = tmp_path / "counts.csv"
+    lines = (site / "counts.csv").read_text().splitlines(keepends=True)
+    counts.write_text("".join(x for x in lines if drop_lane is None or x.startswith("#") or
+                              x.split(",")[2:3] != [str(drop_lane)]))
+    with caplog.at_level("WARNING", logger="cosim.site.counts"):
+        load_scenario(SITE, [f'traffic.site.counts="{counts.as_posix()}"', f"traffic.lanes={lanes}",
+                             f'traffic.site.speeds="{(site / "speeds.csv").as_posix()}"',
+                             f'traffic.site.wim="{(site / "wim.csv").as_posix()}"', "run.duration=60.0"])
+    msgs = [r.getMessage() for r in caplog.records if r.name == "cosim.site.counts"]
+    empty = drop_lane or lanes
+    assert len(msgs) == 1 and str(counts) in msgs[0] and f"lane {empty} of the road's {lanes} lanes" in msgs[0], msgs
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="cosim.site.counts"):
+        load_scenario(SITE, ["run.duration=60.0"])
+    assert not [r for r in caplog.records if r.name == "cosim.site.counts"]

@@ -12,6 +12,7 @@ number or a model class name (:mod:`cosim.site.classes`).
 from __future__ import annotations
 
 import itertools
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +21,8 @@ import numpy as np
 from cosim.core.errors import ConfigError
 from cosim.site import tables
 from cosim.site.classes import DEFAULT_CLASS_MAP, ClassMap
+
+log = logging.getLogger(__name__)
 
 GAP_TOLERANCE: float = 1.0e-6
 """Largest difference [s] between an interval's end and the next interval's start that still counts as
@@ -117,6 +120,8 @@ def read_counts(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAULT_CL
         zero is a line with count 0); a lane out of range; a class the map
         does not know; a repeated (interval, lane, class); an empty file.  The
         error names the file and line, the column and the value.
+
+    A lane of the road that no line names is logged as a warning (it stays empty all day).
     """
     t = tables.read_table(path, ("interval_start", "interval_end", "lane", "class", "count"))
     if not t.rows:
@@ -164,5 +169,11 @@ def read_counts(path: str | Path, n_lanes: int, class_map: ClassMap = DEFAULT_CL
             raise ConfigError(t.where(row), "count", n, f"lane {lane + 1}, class {label} and this interval are already counted on line {seen[key]}")
         seen[key] = row.line
         count[key] = n
+    unnamed = sorted(set(range(n_lanes)) - {lane for _, _, lane, _, _, _ in recs})
+    if unnamed:  # a lane no line names: missing data or a wrong number of lanes, not a measured zero
+        log.warning("%s: no line counts lane%s %s of the road's %d lanes: no vehicle will drive there all day; "
+                    "a lane without traffic needs its lines with count 0, else check traffic.lanes against the "
+                    "site's lanes", t.path, "s" if len(unnamed) > 1 else "", ", ".join(str(k + 1) for k in unnamed),
+                    n_lanes)
     return Counts(t.path, n_lanes, classes, tuple(labels[c] for c in classes),
                   np.array([iv[0] for iv in ordered]), np.array([iv[1] for iv in ordered]), count)
