@@ -72,6 +72,10 @@ def scenario_from_dict(
         log.warning("%s: output.deck = false: the fatigue analysis needs the deck-wide EMTL and is not done; the "
                     "[fatigue] keys (%s) have no effect", source or "<scenario>", ", ".join(sorted(fatigue)))
     _implausible_roughness(scenario, source)
+    if scenario.run.duration * scenario.output.rate < 1.0:
+        log.warning("%s: run.duration = %g s is shorter than one output interval (output.rate = %g Hz: %g s): the "
+                    "stored histories hold the sample at t = 0 only", source or "<scenario>", scenario.run.duration,
+                    scenario.output.rate, 1.0 / scenario.output.rate)
     if isinstance(traffic, dict) and scenario.traffic.source == "listed":
         unused = sorted(k for k in ("boundary", "density", "flow", "arrivals", "composition") if k in traffic)
         if unused:

@@ -294,14 +294,21 @@ def _ids(a) -> np.ndarray:
 
 
 MAX_HISTORY_LINES = 12
-"""Most lines of a history figure (:func:`_history_figure`)."""
+"""Most lines of a history figure (:func:`history_figure`)."""
 
 
 def _history_figure(t: np.ndarray, y: np.ndarray, labels: list[str], out: Path, title: str, ylabel: str,
                     unit: str) -> Path:
-    """One line per column of ``y`` (nt, k) against ``t``; save.  Of more than :data:`MAX_HISTORY_LINES` columns
-    the figure shows those with the largest peak magnitude, and its title says so (1824 node lines and their
-    legend took minutes to draw, and could not be read)."""
+    """:func:`history_figure`, saved to ``out``."""
+    history_figure(t, y, labels, title, ylabel, unit).savefig(out, dpi=DPI)
+    return out
+
+
+def history_figure(t: np.ndarray, y: np.ndarray, labels: list[str], title: str, ylabel: str, unit: str) -> Figure:
+    """One line per column of ``y`` (nt, k) against ``t`` [s], ``y`` in the SI ``unit``.  Of more than
+    :data:`MAX_HISTORY_LINES` columns the figure shows those with the largest peak magnitude, and its title says so
+    (1824 node lines and their legend took minutes to draw, and could not be read).  Fewer than two samples (a run
+    shorter than one output interval) are drawn as markers, with a note."""
     k_all = y.shape[1]
     if k_all > MAX_HISTORY_LINES:
         with np.errstate(all="ignore"):
@@ -312,8 +319,14 @@ def _history_figure(t: np.ndarray, y: np.ndarray, labels: list[str], out: Path, 
     f, u = engineering_scale(y, unit)
     fig = Figure(figsize=(10, 4), layout="constrained")
     ax = fig.subplots()
+    few = t.size < 2  # a run shorter than one output interval: a line of one sample draws nothing
     for k in range(y.shape[1]):
-        ax.plot(t, y[:, k] * f, lw=0.8, label=labels[k])
+        ax.plot(t, y[:, k] * f, lw=0.8, label=labels[k], marker="o" if few else None)
+    if few:
+        ax.text(0.5, 0.5, f"{t.size} output sample{'' if t.size == 1 else 's'}: the run is shorter than one "
+                "output interval (1 / output.rate); its extremes over every step are in the report",
+                ha="center", va="center", transform=ax.transAxes, fontsize=9,
+                bbox={"facecolor": "white", "edgecolor": "0.5"})
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.set_xlabel(TIME_LABEL)
     ax.set_ylabel(f"{ylabel} [{u}]")
@@ -322,8 +335,7 @@ def _history_figure(t: np.ndarray, y: np.ndarray, labels: list[str], out: Path, 
     if t.size:
         ax.set_xlim(float(t[0]), float(t[-1]) if t[-1] > t[0] else float(t[0]) + 1.0)
     ax.legend(fontsize=8, loc="best", framealpha=0.9)
-    fig.savefig(out, dpi=DPI)
-    return out
+    return fig
 
 
 def _node_labels(res: Results, ids: np.ndarray) -> list[str]:
