@@ -160,7 +160,12 @@ def compare_figures(results: Path, out_dir: Path) -> list[Path]:
         integer = name in ("on_bridge", "heavy_on_bridge")
         bins = np.arange(-0.5, allv.max() + 1.5) if integer else np.linspace(np.min(allv), np.percentile(allv, 99.5), 40)
         for s, v in data.items():
-            ax.hist(v, bins=bins, density=True, histtype="step", lw=1.5, color=colours[s], label=labels[s])
+            inside = np.count_nonzero((v >= bins[0]) & (v <= bins[-1])) if len(v) else 0
+            if inside == 0:  # none in the bins (no value, or one beyond the others' 99.5th percentile): no density
+                ax.plot([], [], lw=1.5, color=colours[s], label=f"{labels[s]} ({len(v)}): none on this axis")
+                continue
+            ax.hist(v, bins=bins, density=True, histtype="step", lw=1.5, color=colours[s],
+                    label=f"{labels[s]} ({len(v)})")
         ax.set_xlabel(label)
         ax.set_ylabel("probability density")
         ax.legend(fontsize=8)
