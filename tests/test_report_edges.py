@@ -40,3 +40,24 @@ def test_a_run_shorter_than_one_output_interval_is_warned_about_and_drawn(tmp_pa
     with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
         load_scenario(toml)
     assert not [r for r in caplog.records if "output interval" in r.getMessage()]  # two samples: no warning
+
+
+def test_a_run_with_no_vehicle_on_the_road_has_no_mean_speed(tmp_path, caplog) -> None:
+    """A listed force that enters after the recorded 0.2 s: no vehicle was on the road, so there is no space-mean
+    speed; the file stores NaN, the log and the report say why (before: 0.00 m/s, a jam, in all three)."""
+    from cosim.viz.report import write_report
+
+    out = tmp_path / "empty.h5"
+    toml = tmp_path / "empty.toml"
+    toml.write_text(force_on_beam_text("empty", 0.2, f'output = "{out.as_posix()}"\n')
+                    .replace("lane = 0\n", "lane = 0\nenter = 5.0\n"))
+    with caplog.at_level("INFO", logger="cosim.response.traffic"):
+        run_simulation(load_scenario(toml), progress=False, figures=False, report=False)
+    with Results(out) as r:
+        v = r.traffic_attrs["measured_mean_speed"]
+        assert r.traffic_attrs["measured_density"] == 0.0
+    assert np.isnan(v)
+    line = next(m.getMessage() for m in caplog.records if m.getMessage().startswith("traffic:"))
+    assert "no vehicle on the road" in line and "0.00 m/s" not in line, line
+    page = write_report(out, tmp_path).read_text()
+    assert "0.00 m/s" not in page and "none: no vehicle on the road in the recorded time" in page

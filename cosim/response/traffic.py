@@ -84,10 +84,11 @@ class TrafficStats:
     max_count: int = 0
 
     def summary(self, duration: float) -> dict[str, float]:
-        """Measured mean speed [m/s], density [veh/km/lane] and flow [veh/h/lane]."""
+        """Measured mean speed [m/s] (NaN when no vehicle was on the path: no speed, not 0 m/s), density
+        [veh/km/lane] and flow [veh/h/lane]."""
         mean_n = self.count_sum / max(1, self.steps)
         return {
-            "measured_mean_speed": self.speed_sum / max(1, self.speed_n),
+            "measured_mean_speed": self.speed_sum / self.speed_n if self.speed_n else math.nan,
             "measured_density": mean_n / self.lanes / (self.path_length * PER_KM),
             "measured_flow": float(self.crossings.sum()) / self.lanes / max(duration, 1e-12) * HOUR,
             "min_vehicles_on_path": float(self.min_count if self.steps else 0),
@@ -278,9 +279,11 @@ class TrafficRecorder:
                               approach=self.path.approach, bridge=self.path.bridge, exit=self.path.exit,
                               lane_width=self.path.lane_width, classes=list(self.classes),
                               class_lengths=self._len, crossings_per_lane=self.stats.crossings)
+        v = summary["measured_mean_speed"]
         log.info(
-            "traffic: mean speed %.2f m/s (%.1f km/h), density %.2f veh/km/lane, flow %.0f veh/h/lane%s",
-            summary["measured_mean_speed"], summary["measured_mean_speed"] * KMH_PER_MS, summary["measured_density"],
+            "traffic: %s, density %.2f veh/km/lane, flow %.0f veh/h/lane%s",
+            f"mean speed {v:.2f} m/s ({v * KMH_PER_MS:.1f} km/h)" if math.isfinite(v) else
+            "no vehicle on the road in the recorded time (no mean speed)", summary["measured_density"],
             summary["measured_flow"],
             "" if incidents is None else f", {incidents.teleports} teleports, {incidents.collisions} collisions",
         )

@@ -200,7 +200,8 @@ def _traffic(res: Results, figs: dict[str, Path]) -> str:
         ("approach / bridge / exit [m]", None if ta.get("bridge") is None else
          f"{fmt_si(ta.get('approach'))} / {fmt_si(ta.get('bridge'))} / {fmt_si(ta.get('exit'))}"),
         ("lane width [m]", ta.get("lane_width")),
-        ("measured space-mean speed", None if v is None else f"{v:.2f} m/s ({KMH_PER_MS * v:.1f} km/h)"),
+        ("measured space-mean speed", None if v is None else f"{v:.2f} m/s ({KMH_PER_MS * v:.1f} km/h)"
+         if np.isfinite(v) else "none: no vehicle on the road in the recorded time"),
         ("measured density [veh/km/lane]", None if ta.get("measured_density") is None else f"{ta['measured_density']:.2f}"),
         ("measured flow [veh/h/lane]", None if ta.get("measured_flow") is None else f"{ta['measured_flow']:.0f}"),
         ("teleports (SUMO)", ta.get("teleports")), ("collisions (SUMO)", ta.get("collisions")),
