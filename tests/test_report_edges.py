@@ -61,3 +61,44 @@ def test_a_run_with_no_vehicle_on_the_road_has_no_mean_speed(tmp_path, caplog) -
     assert "no vehicle on the road" in line and "0.00 m/s" not in line, line
     page = write_report(out, tmp_path).read_text()
     assert "0.00 m/s" not in page and "none: no vehicle on the road in the recorded time" in page
+    wheels = page[page.index('<section id="wheels">'):]
+    wheels = wheels[:wheels.index("</section>")]
+    assert "No vehicle was on the road in the recorded time: no dynamic wheel loads." in wheels, wheels
+    assert "<th>DLC" not in wheels  # no empty table
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_the_report_of_a_stopped_run_names_what_is_written_at_the_end(tmp_path, monkeypatch) -> None:
+    """A run stopped after its first checkpoint (its real partial file): the traffic statistics, the wheel-load table
+    and the footprint's contact lengths are written when a run ends, so the report says so; before it showed an
+    empty traffic table, an empty wheel-load table with "smallest tyre force n/a N; n/a lift-offs" and
+    "contact lengths  m"."""
+    from cosim.io.writer import partial_path
+    from cosim.pipeline import checkpoint as ckp
+    from cosim.viz.report import write_report
+
+    out = tmp_path / "stopped.h5"
+    toml = tmp_path / "stopped.toml"
+    toml.write_text(force_on_beam_text("stopped", 1.0, f'checkpoint_every = 0.2\noutput = "{out.as_posix()}"\n')
+                    .replace('roughness = "none"', 'roughness = "good"'))
+
+    def stop(path, step) -> None:
+        raise _Stop(step)
+
+    monkeypatch.setattr(ckp, "after_write", stop)
+    with pytest.raises(_Stop):
+        run_simulation(load_scenario(toml), progress=False, figures=False, report=False)
+    monkeypatch.setattr(ckp, "after_write", None)
+    part = partial_path(out)
+    with Results(part) as r:
+        assert not r.complete and not r.traffic_attrs
+    page = write_report(part, tmp_path).read_text()
+    sec = {k: page[page.index(f'<section id="{k}">'):] for k in ("traffic", "wheels")}
+    sec = {k: v[:v.index("</section>")] for k, v in sec.items()}
+    assert "the traffic statistics (/traffic attributes, written when the run ends)" in sec["traffic"]
+    assert "dynamic wheel loads (/wheel_loads, written when the run ends)" in sec["wheels"]
+    assert "n/a lift-offs" not in sec["wheels"] and "<th>DLC" not in sec["wheels"]
+    assert "contact lengths  m" not in sec["wheels"] and "written when the run ends" in sec["wheels"]

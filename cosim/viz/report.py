@@ -206,7 +206,9 @@ def _traffic(res: Results, figs: dict[str, Path]) -> str:
         ("measured flow [veh/h/lane]", None if ta.get("measured_flow") is None else f"{ta['measured_flow']:.0f}"),
         ("teleports (SUMO)", ta.get("teleports")), ("collisions (SUMO)", ta.get("collisions")),
     ]
-    out = [_kv(rows)]
+    written = [r for r in rows if r[1] is not None]
+    out = [_kv(rows) if written else _missing("the traffic statistics (/traffic attributes, written when the run "
+                                              "ends)")]
     by = res.vehicles_by_class()
     if by:
         total = sum(by.values())
@@ -221,6 +223,8 @@ def _traffic(res: Results, figs: dict[str, Path]) -> str:
     fit = res.traffic_fit
     if fit is not None:
         out.append(_site_fit(fit, ta, figs))
+    elif res.attrs.get("traffic_source") == "site":
+        out.append(_missing("the fit to the site data (/traffic/fit, written when the run ends)"))
     veh = _figure_section("vehicles", figs, "")
     if "missing" not in veh:
         out.append("<h3>Vehicle contact forces</h3>" + veh)
@@ -385,6 +389,7 @@ def _wheels(res: Results) -> str:
     """The road (profile, IRI) and the dynamic wheel loads per class, beside published measured DLC."""
     out = []
     road = res.group_attrs(L.ROAD) if res.has(L.ROAD) else {}
+    lengths = np.atleast_1d(road.get("footprint_lengths", []))
     if road:
         out.append(_kv([
             ("road profile", f"{road.get('profile')} ({road.get('label')})"),
@@ -393,7 +398,8 @@ def _wheels(res: Results) -> str:
              f"{float(road.get('iri_left', np.nan)):.2f} / {float(road.get('iri_right', np.nan)):.2f}"),
             ("IRI that Eq. 6a assigns to phi(n0) [m/km]", f"{float(road.get('iri_implied', np.nan)):.2f}"),
             ("tyre footprint (road.footprint)", (f"{road.get('footprint')}: contact lengths "
-             f"{', '.join(f'{x:g}' for x in np.atleast_1d(road.get('footprint_lengths', [])))} m")),
+             f"{', '.join(f'{x:g}' for x in lengths)} m" if len(lengths) else
+             f"{road.get('footprint')} (the contact lengths used are written when the run ends)")),
         ]))
     elif res.attrs.get("kind") == "traffic":  # the traffic alone: no road profile, no tyres
         return _missing("the road profile and the dynamic wheel loads (a traffic-only run)")
@@ -409,6 +415,10 @@ def _wheels(res: Results) -> str:
                                  L.WL_CLASS_LIFTOFFS)]
     rows = [[n, int(cols[0][i]), f"{cols[1][i]:.3f}", f"{cols[2][i]:.2f}", f"{100 * cols[3][i]:.2f}", int(cols[4][i])]
             for i, n in enumerate(names) if cols[0][i] > 0]
+    if not rows:  # the table is filled when the run ends; a complete run with none had no vehicle
+        return "".join(out) + (_missing("dynamic wheel loads (/wheel_loads, written when the run ends)")
+                               if not res.complete else "<p>No vehicle was on the road in the recorded time: no dynamic wheel "
+                               "loads.</p>")
     a = res.attrs
     out.append(_table(["class", "vehicles", "DLC (std F / G)", "peak F / G", "time in the air [%]", "lift-offs"], rows))
     tmin = a.get("tyre_force_min")
