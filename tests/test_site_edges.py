@@ -168,3 +168,31 @@ def test_a_lane_the_counts_never_name_is_warned_about(tmp_path, caplog, drop_lan
     with caplog.at_level("WARNING", logger="cosim.site.counts"):
         load_scenario(SITE, ["run.duration=60.0"])
     assert not [r for r in caplog.records if r.name == "cosim.site.counts"]
+
+
+@pytest.mark.parametrize("units, scale, what", [
+    ("length=ft", 1.0, "shortest axle spacing is 0.39"),     # metres read as feet: tandems 0.39 m apart
+    ("length=mm", 1.0, "shortest axle spacing is 0.0012"),   # metres read as millimetres
+    ("length=m", 1000.0, "wheelbase is 1.667e+04 m"),        # millimetres read as metres: trucks 17 km long
+])
+def test_wim_axle_spacings_in_the_wrong_unit_are_refused(tmp_path, units, scale, what) -> None:
+    """The example's WIM records with their spacings in the wrong length unit: refused at load, naming the file and
+    the median (before: valid, and every heavy vehicle became a model with axles 0.4 m, 1 mm or 1.4 km apart)."""
+    from cosim.core.errors import ConfigError
+
+    lines = (ROOT / "scenarios" / "site" / "wim.csv").read_text().splitlines()
+    out = []
+    for x in lines:
+        if x.startswith("# units:"):
+            x = x.replace("length=m", units)
+        elif x[:1].isdigit():
+            f = x.split(",")
+            f[8] = ";".join(f"{float(s) * scale:.2f}" for s in f[8].split(";"))
+            x = ",".join(f)
+        out.append(x)
+    wim = tmp_path / "wim.csv"
+    wim.write_text("\n".join(out) + "\n")
+    with pytest.raises(ConfigError) as e:
+        load_scenario(SITE, [f'traffic.site.wim="{wim.as_posix()}"', "run.duration=60.0"])
+    msg = str(e.value)
+    assert str(wim) in msg and "axle_spacings = " in msg and what in msg and "units" in msg, msg

@@ -182,14 +182,23 @@ MAX_MEDIAN_SPEED: float = 55.0
 m/s turn a truck's 75 km/h into 270 km/h; as :data:`cosim.site.speeds.MAX_MEAN_SPEED` for spot speeds)."""
 
 
+MIN_MEDIAN_SPACING: float = 0.5
+"""Median of the records' shortest axle spacing [m] below which a WIM file's lengths are taken to be in the wrong
+unit (tandem axles are 1.0-1.5 m apart, a tyre is about 1 m across; metres read as feet or millimetres give less)."""
+
+MAX_MEDIAN_WHEELBASE: float = 40.0
+"""Median wheelbase [m] above which a WIM file's lengths are taken to be in the wrong unit (a truck's is 3-20 m, the
+longest road trains' about 50 m; feet or millimetres read as metres give more)."""
+
+
 def _median(values: Sequence[float]) -> float:
     v = sorted(values)
     return 0.5 * (v[(len(v) - 1) // 2] + v[len(v) // 2])
 
 
 def finish(source: str, n_lanes: int, records: Sequence[WimRecord]) -> WimData:
-    """Wrap the checked records of a file; an empty file, or one whose weights cannot be in newtons or whose
-    speeds cannot be in m/s, is an error."""
+    """Wrap the checked records of a file; an empty file, or one whose weights cannot be in newtons, whose axle
+    spacings cannot be in metres or whose speeds cannot be in m/s, is an error."""
     if not records:
         raise ConfigError(source, "records", 0, "the WIM file has no records")
     median = _median([r.gross_weight for r in records])
@@ -197,6 +206,15 @@ def finish(source: str, n_lanes: int, records: Sequence[WimRecord]) -> WimData:
         raise ConfigError(source, "gross_weight", median,
                           f"the median gross weight is {median:.4g} N, not a road vehicle's (trucks weigh 100-400 kN): "
                           "are the weights in kN? Say so with a '# units: weight=kN' line or gross_weight[kN]")
+    shortest = _median([min(r.axle_spacings) for r in records])
+    wheelbase = _median([r.wheelbase for r in records])
+    if shortest < MIN_MEDIAN_SPACING or wheelbase > MAX_MEDIAN_WHEELBASE:
+        what = (f"the median shortest axle spacing is {shortest:.4g} m, closer than two tyres can be (tandem axles "
+                "are 1.0-1.5 m apart)" if shortest < MIN_MEDIAN_SPACING else
+                f"the median wheelbase is {wheelbase:.4g} m, not a road vehicle's (a truck's is 3-20 m)")
+        raise ConfigError(source, "axle_spacings", float(f"{shortest if shortest < MIN_MEDIAN_SPACING else wheelbase:.4g}"),
+                          f"{what}: are the lengths in another unit? Say so with a '# units: length=ft' (or mm, cm) "
+                          "line or axle_spacings[ft]")
     speed = _median([r.speed for r in records])
     if speed > MAX_MEDIAN_SPEED:
         raise ConfigError(source, "speed", speed,
