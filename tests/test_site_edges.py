@@ -196,3 +196,39 @@ def test_wim_axle_spacings_in_the_wrong_unit_are_refused(tmp_path, units, scale,
         load_scenario(SITE, [f'traffic.site.wim="{wim.as_posix()}"', "run.duration=60.0"])
     msg = str(e.value)
     assert str(wim) in msg and "axle_spacings = " in msg and what in msg and "units" in msg, msg
+
+
+def test_validate_warns_of_a_replay_with_no_wim_record_in_the_window(tmp_path, caplog) -> None:
+    """``trucks = "replay"`` with the example's morning counts (06:00-09:00) and its afternoon WIM records
+    (12:00-18:00): the run would have no heavy vehicle at 07:00. ``cosim validate`` now says so, as the run does
+    when it plans its demand; before, it said only "valid scenario". A replay of the example's own records, and a
+    bootstrap of the afternoon records, are not warned about."""
+    from cosim.cli.main import main
+
+    site = ROOT / "scenarios" / "site"
+    counts = [x for x in (site / "counts.csv").read_text().splitlines()
+              if x.startswith(("#", "interval_start")) or x[11:13] in ("06", "07", "08")]
+    (tmp_path / "counts.csv").write_text("\n".join(counts) + "\n")
+    wim = [x for x in (site / "wim.csv").read_text().splitlines()
+           if x.startswith(("#", "id")) or x.split(",")[1][:2] in ("12", "13", "14", "15", "16", "17")]
+    (tmp_path / "wim.csv").write_text("\n".join(wim) + "\n")
+    common = ["run.duration=900.0", "run.warmup=60.0", 'traffic.site.start="07:00"',
+              f'traffic.site.speeds="{(site / "speeds.csv").as_posix()}"']
+    cases = {
+        "afternoon replay": [f'traffic.site.counts="{(tmp_path / "counts.csv").as_posix()}"',
+                             f'traffic.site.wim="{(tmp_path / "wim.csv").as_posix()}"', "traffic.site.trucks=replay"],
+        "afternoon bootstrap": [f'traffic.site.counts="{(tmp_path / "counts.csv").as_posix()}"',
+                                f'traffic.site.wim="{(tmp_path / "wim.csv").as_posix()}"'],
+        "own replay": ["traffic.site.trucks=replay"],
+    }
+    warned = {}
+    for name, sets in cases.items():
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="cosim.site.demand"):
+            args = ["validate", str(SITE)] + [a for s in common + sets for a in ("--set", s)]
+            assert main(args) == 0
+        warned[name] = [r.getMessage() for r in caplog.records if r.name == "cosim.site.demand"]
+    assert len(warned["afternoon replay"]) == 1, warned
+    msg = warned["afternoon replay"][0]
+    assert "0 WIM records" in msg and str(tmp_path / "wim.csv") in msg and "06:59-07:15" in msg, msg
+    assert not warned["afternoon bootstrap"] and not warned["own replay"], warned

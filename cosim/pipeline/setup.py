@@ -417,8 +417,8 @@ def _deck(scenario: Scenario):
 def validate_outputs(scenario: Scenario) -> None:
     """The checks of :func:`prepare` (and of the traffic source) that need no modes, for ``cosim validate``:
     output ids and points on the deck, the lanes fit (:func:`check_deck`), the tiled residual fits in memory,
-    listed vehicles can be built, a measured road profile reads, site traffic has the warm-up it needs, every
-    lane of a SUMO ring holds the vehicles dealt to it."""
+    listed vehicles can be built, a measured road profile reads, site traffic has the warm-up it needs (and a
+    replay the WIM records of its window: a warning), every lane of a SUMO ring holds the vehicles dealt to it."""
     mesh, kind = _deck(scenario)
     check_output_ids(scenario, mesh)
     check_deck(scenario, mesh, kind)
@@ -428,9 +428,10 @@ def validate_outputs(scenario: Scenario) -> None:
         road_profile(scenario.road, path_on(scenario, mesh), seeds.generator(scenario.run.seed, "road"),
                      scenario.base_dir)
     if scenario.traffic.source == "site":
-        from cosim.traffic.site import check_warmup
+        from cosim.traffic.site import check_replay, check_warmup
 
         check_warmup(scenario)
+        check_replay(scenario)
     check_ring(scenario)
     check_max_frequency(scenario)
 

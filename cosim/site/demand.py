@@ -386,6 +386,23 @@ def _clock(t: float) -> str:
     return f"{m // 60:02d}:{m % 60:02d}"
 
 
+def replay_shortfall(site: SiteData, t0: float, t_end: float, distance: float) -> None:
+    """The warning of :func:`plan` for ``trucks = "replay"`` (:func:`_replay_shortfall`) without planning the
+    demand, for ``cosim validate``: the counted heavy vehicles of ``[t0, t_end)`` (time of day [s]) spread evenly
+    over their intervals against the WIM records a replay would run in it (inserted ``distance`` [m] before the
+    bridge, as :func:`plan` inserts them)."""
+    fleet = site.fleet
+    classes = site.counts.by_model_class().classes
+    wim_classes = tuple(c for c in classes if fleet is not None and c in site.class_map.wim_classes)
+    if not wim_classes:
+        return
+    arrivals = {key: [a + (i + 0.5) * (b - a) / n for a, b, n in ivs for i in range(n)]
+                for key, ivs in counted(site.counts, t0, t_end).items() if key[1] in wim_classes}
+    replayed = sum(1 for r in fleet.records if model_class(r, site.class_map) in wim_classes
+                   and t0 <= r.time < t_end and r.time - t0 - distance / r.speed >= 0.0)
+    _replay_shortfall(site, arrivals, wim_classes, t0, t_end, replayed)
+
+
 def _replay_shortfall(site: SiteData, arrivals: Mapping[tuple[int, str], Sequence[float]], wim_classes: Sequence[str],
                       t0: float, t_end: float, replayed: int) -> None:
     """Warn when ``trucks = "replay"`` runs clearly fewer heavy vehicles than the counts have in the run's window:

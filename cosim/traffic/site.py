@@ -88,6 +88,20 @@ def check_warmup(scenario: Scenario, site=None, classes=None) -> None:
                           f"that long from the start of the road ({distance:g} m) to the bridge")
 
 
+def check_replay(scenario: Scenario) -> None:
+    """For ``cosim validate``: with ``traffic.site.trucks = "replay"``, warn as the run does when the WIM records of
+    the run's window are clearly fewer than the heavy vehicles counted in it (:func:`cosim.site.demand.replay_shortfall`;
+    a WIM file of other hours ran the run without them)."""
+    from cosim.site.demand import replay_shortfall
+
+    if scenario_site.site_of(scenario).config.trucks != "replay":
+        return
+    site = scenario_site.check(scenario)
+    start = scenario_site.start_of(scenario, site)
+    replay_shortfall(site, start - scenario.run.warmup, start + scenario.run.duration + 1.0,
+                     scenario.traffic.sumo.lead_in + scenario.road.approach_length)
+
+
 class SiteTraffic(SumoTraffic):
     """SUMO traffic that reproduces a site (module docstring).
 
