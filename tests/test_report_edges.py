@@ -102,3 +102,21 @@ def test_the_report_of_a_stopped_run_names_what_is_written_at_the_end(tmp_path, 
     assert "dynamic wheel loads (/wheel_loads, written when the run ends)" in sec["wheels"]
     assert "n/a lift-offs" not in sec["wheels"] and "<th>DLC" not in sec["wheels"]
     assert "contact lengths  m" not in sec["wheels"] and "written when the run ends" in sec["wheels"]
+
+
+def test_a_scenario_that_stores_no_deck_response_is_warned_about(tmp_path, caplog) -> None:
+    """``output.nodes = []``, ``output.elements = []``, no points and ``output.deck = false``: the run solves the
+    bridge and keeps nothing of it; the scenario now loads with a warning (before: "valid scenario", and a report
+    whose every deck section was "Not in this file").  Keeping either list, or the deck, is not warned about."""
+    toml = tmp_path / "nothing.toml"
+    toml.write_text(force_on_beam_text("nothing", 0.1))
+    warned = {}
+    for name, sets in {"nothing": ["output.nodes=[]", "output.elements=[]", "output.deck=false"],
+                       "nodes": ["output.elements=[]", "output.deck=false"],
+                       "deck": ["output.nodes=[]", "output.elements=[]"]}.items():
+        caplog.clear()
+        with caplog.at_level("WARNING", logger="cosim.scenario.loading"):
+            load_scenario(toml, sets)
+        warned[name] = [r.getMessage() for r in caplog.records if "no deck response" in r.getMessage()]
+    assert len(warned["nothing"]) == 1 and str(toml) in warned["nothing"][0], warned
+    assert not warned["nodes"] and not warned["deck"], warned

@@ -72,6 +72,12 @@ def scenario_from_dict(
         log.warning("%s: output.deck = false: the fatigue analysis needs the deck-wide EMTL and is not done; the "
                     "[fatigue] keys (%s) have no effect", source or "<scenario>", ", ".join(sorted(fatigue)))
     _implausible_roughness(scenario, source)
+    out = scenario.output
+    if not out.deck and out.nodes is not None and not len(out.nodes) and out.elements is not None \
+            and not len(out.elements) and not len(out.points):
+        log.warning("%s: output.nodes = [], output.elements = [], no output.points and output.deck = false: the run "
+                    "stores no deck response at all (only the modal coordinates and the vehicles); list the nodes "
+                    "or elements you need, or set output.deck = true", source or "<scenario>")
     if scenario.run.duration * scenario.output.rate < 1.0:
         log.warning("%s: run.duration = %g s is shorter than one output interval (output.rate = %g Hz: %g s): the "
                     "stored histories hold the sample at t = 0 only", source or "<scenario>", scenario.run.duration,
