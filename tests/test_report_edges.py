@@ -10,7 +10,7 @@ from cosim.pipeline.run import run_simulation
 from cosim.scenario.loading import load_scenario
 from cosim.viz.deck import history_figure
 
-from conftest import force_on_beam_text
+from conftest import ROOT, force_on_beam_text
 
 pytestmark = pytest.mark.e2e
 
@@ -120,3 +120,20 @@ def test_a_scenario_that_stores_no_deck_response_is_warned_about(tmp_path, caplo
         warned[name] = [r.getMessage() for r in caplog.records if "no deck response" in r.getMessage()]
     assert len(warned["nothing"]) == 1 and str(toml) in warned["nothing"][0], warned
     assert not warned["nodes"] and not warned["deck"], warned
+
+
+def test_the_report_names_the_bridge_model_not_only_the_deck_kind(tmp_path) -> None:
+    """The prototype's modal table said "model kind: plate" (its deck is of plate elements), which reads as
+    ``bridge.model = "plate"``, another bridge; the report now gives ``bridge.model`` and what the deck is made of."""
+    from cosim.viz.report import write_report
+
+    out = tmp_path / "proto.h5"
+    sc = load_scenario(ROOT / "scenarios" / "prototype.toml",
+                       ["run.duration=0.05", "run.warmup=1.0", "output.deck=false", "bridge.static_correction=false",
+                        f'run.output="{out.as_posix()}"'])
+    run_simulation(sc, progress=False, figures=False, report=False)
+    page = write_report(out, tmp_path).read_text()
+    modes = page[page.index('<section id="modes">'):]
+    modes = modes[:modes.index("</section>")]
+    assert "<td>bridge model (bridge.model)</td><td>prototype</td>" in modes.replace(' class="l"', ""), modes[:600]
+    assert "plate (shell) elements" in modes and "model kind" not in modes

@@ -16,6 +16,7 @@ import html
 import logging
 import sys
 import tempfile
+import tomllib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -152,6 +153,20 @@ def _provenance(res: Results) -> str:
     return _kv(rows)
 
 
+DECK_KIND = {"plate": "plate (shell) elements", "beam": "a beam (two node rows)"}
+"""What the ``/bridge`` attribute ``kind`` means, for the report (``plate`` is also the prototype's deck, not only
+``bridge.model = "plate"``)."""
+
+
+def _bridge_model(res: Results) -> str | None:
+    """``bridge.model`` of the run's scenario text (None when the file has none or it does not parse)."""
+    try:
+        model = tomllib.loads(res.scenario).get("bridge", {}).get("model")
+    except (tomllib.TOMLDecodeError, AttributeError):
+        return None
+    return model if isinstance(model, str) else None
+
+
 def _modes(res: Results, max_rows: int = 100) -> str:
     f = res.frequencies
     if f is None or f.size == 0:
@@ -159,7 +174,9 @@ def _modes(res: Results, max_rows: int = 100) -> str:
     ba = res.bridge_attrs
     out = []
     ng, nx = res.grid_y, res.grid_x
-    info: list[tuple[str, Any]] = [("model kind", ba.get("kind")), ("mode source", ba.get("source")),
+    kind = ba.get("kind")
+    info: list[tuple[str, Any]] = [("bridge model (bridge.model)", _bridge_model(res)),
+                                   ("deck modelled as", DECK_KIND.get(kind, kind)), ("mode source", ba.get("source")),
                                    ("number of modes", f.size)]
     if nx is not None and ng is not None:
         info.append(("deck plan [m]", f"{np.ptp(nx):.2f} long x {np.ptp(ng):.2f} wide"))
