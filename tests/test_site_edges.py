@@ -232,3 +232,29 @@ def test_validate_warns_of_a_replay_with_no_wim_record_in_the_window(tmp_path, c
     msg = warned["afternoon replay"][0]
     assert "0 WIM records" in msg and str(tmp_path / "wim.csv") in msg and "06:59-07:15" in msg, msg
     assert not warned["afternoon bootstrap"] and not warned["own replay"], warned
+
+
+@pytest.mark.parametrize("sets, said", [
+    (["traffic.site.trucks=replay", "traffic.site.garage_kernel=true"], "garage_kernel = true has no effect"),
+    (["traffic.site.trucks=replay", 'traffic.site.wim=""'], 'trucks = "replay" without a WIM file'),
+    (["traffic.site.garage_kernel=true"], None),  # a bootstrap perturbed: as documented
+])
+def test_site_keys_without_effect_are_warned_about_once(tmp_path, caplog, sets, said) -> None:
+    """``garage_kernel`` with a replay, a replay without WIM records: the run ignored them silently; the scenario now
+    loads with one warning each (once, though the site is checked three times by ``cosim validate``)."""
+    from cosim.cli.main import main
+
+    site = ROOT / "scenarios" / "site"
+    toml = tmp_path / "site.toml"
+    text = (SITE.read_text().replace('"site/', f'"{site.as_posix()}/'))
+    if 'traffic.site.wim=""' in sets:
+        text = text.replace(f'wim = "{site.as_posix()}/wim.csv"', "")
+        sets = [s for s in sets if not s.startswith("traffic.site.wim")]
+    toml.write_text(text)
+    with caplog.at_level("WARNING", logger="cosim.scenario.site"):
+        assert main(["validate", str(toml), "--set", "run.duration=60.0"] + [a for s in sets for a in ("--set", s)]) == 0
+    msgs = [r.getMessage() for r in caplog.records if r.name == "cosim.scenario.site"]
+    if said is None:
+        assert not msgs, msgs
+    else:
+        assert len(msgs) == 1 and said in msgs[0] and str(toml) in msgs[0], msgs

@@ -189,9 +189,10 @@ def _cross_checks(sc: Scenario) -> None:
     if sc.traffic.source not in ("listed", "site") and sc.traffic.boundary == "periodic":
         check_density(sc)
     if sc.traffic.source == "site":  # every site file read and checked now (file, line, column)
-        from cosim.scenario.site import check
+        from cosim.scenario.site import check, warn_no_effect
 
         check(sc)
+        warn_no_effect(sc)
     for i, v in enumerate(sc.traffic.vehicles):
         if v.position < -sc.road.approach_length:
             raise ConfigError(src, f"traffic.vehicles[{i}].position", v.position,

@@ -11,6 +11,7 @@ per process for the same files; :func:`check` is what scenario loading runs, so 
 from __future__ import annotations
 
 import datetime as _dt
+import logging
 import math
 import tomllib
 from collections.abc import Mapping
@@ -24,6 +25,7 @@ from cosim.scenario.model import Scenario, SiteConfig, time_of_day
 from cosim.site import classes as site_classes
 from cosim.site.data import SiteData, load_site
 
+log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Site:
@@ -236,6 +238,21 @@ def check(scenario: Scenario) -> SiteData:
         raise ConfigError(site.source, site.key("wim"), site.config.wim,
                           "no WIM record of the WIM classes is left to draw heavy vehicles from")
     return data
+
+
+def warn_no_effect(scenario: Scenario) -> None:
+    """Log a warning for site keys that have no effect (scenario loading runs this once, after :func:`check`):
+    ``trucks = "replay"`` without a WIM file (the library's heavy vehicles run, as counted), ``garage_kernel``
+    with ``trucks = "replay"`` (the kernels perturb bootstrap draws only)."""
+    site = site_of(scenario)
+    cfg = site.config
+    if cfg.trucks == "replay" and cfg.wim is None:
+        log.warning('%s: %s = "replay" without a WIM file (%s): the heavy vehicles are the library\'s, as counted',
+                    site.source, site.key("trucks"), site.key("wim"))
+    elif cfg.trucks == "replay" and cfg.garage_kernel:
+        log.warning('%s: %s = true has no effect with %s = "replay": the records are replayed as they are '
+                    "(the garage kernels perturb bootstrap draws)", site.source, site.key("garage_kernel"),
+                    site.key("trucks"))
 
 
 def _hms(t: float) -> str:
