@@ -33,3 +33,28 @@ def test_distributions_near_jam_density_draw_without_a_nan_density(tmp_path) -> 
         warnings.simplefilter("error", RuntimeWarning)
         files = compare_figures(path, tmp_path / "again")
     assert (tmp_path / "again" / "distributions.png") in files
+
+
+def test_the_ca_on_a_ring_shorter_than_two_updates_is_measured_forward(tmp_path) -> None:
+    """The 45 m ring of a 25 m beam (10 m of road each side: 6 cells) with one CA car: it moves up to 30 m per 1 s
+    update, more than half the ring, and the symmetric wrap of the displacement read that as 15 m backwards: mean
+    speed -16.75 m/s (-60 km/h) and no crossing (flow 0).  Now the car's mean speed is the automaton's free-flow
+    (vmax - p) x 7.5 m/s, and the flow counted at the bridge start is k v."""
+    from conftest import force_on_beam_text
+
+    from cosim.io.reader import Results
+    from cosim.pipeline.traffic_only import run_traffic
+
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(force_on_beam_text("tiny", 60.0))
+    sc = load_scenario(toml, ["traffic.source=ca", "traffic.step=1.0", "traffic.boundary=periodic",
+                              "run.warmup=10.0", "traffic.composition={car=1.0}"])
+    out = run_traffic(sc, tmp_path / "tiny.h5", progress=False, figures=False)
+    with Results(out) as r:
+        a = r.traffic_attrs
+    assert a["periodic"] and a["approach"] + a["bridge"] + a["exit"] == pytest.approx(45.0)
+    car = sc.traffic.ca.types["car"]
+    free = (car.vmax - car.p) * sc.traffic.ca.cell_length  # 28.1 m/s
+    assert a["measured_mean_speed"] == pytest.approx(free, rel=0.05)
+    k_v = a["measured_density"] * a["measured_mean_speed"] * 3.6
+    assert a["measured_flow"] == pytest.approx(k_v, rel=0.05)

@@ -32,7 +32,7 @@ from cosim.pipeline.setup import check_ring, make_source, start_traffic, warmup_
 from cosim.response.traffic import class_length, class_mass
 from cosim.scenario.loading import check_density
 from cosim.scenario.model import Scenario, road_path
-from cosim.traffic.base import TrafficFrame, measured_speeds
+from cosim.traffic.base import TrafficFrame, measured_speeds, ring_advance
 from cosim.vehicles.library import CLASS_ORDER
 
 log = logging.getLogger(__name__)
@@ -256,7 +256,7 @@ def _crossings(f0: TrafficFrame, f1: TrafficFrame, path, last: dict[int, float],
     _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
     s0, s1 = f0.s[i0], f1.s[i1]
     if path.periodic:
-        s1 = s0 + np.mod(s1 - s0 + 0.5 * path.length, path.length) - 0.5 * path.length
+        s1 = s0 + ring_advance(s0, s1, path.length)
     hit = (s0 < 0.0) & (s1 >= 0.0)
     if not hit.any():
         return

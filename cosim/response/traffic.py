@@ -35,6 +35,7 @@ from cosim.traffic.base import (
     frame_of_state,
     frame_state,
     measured_speeds,
+    ring_advance,
 )
 from cosim.vehicles import library
 
@@ -240,7 +241,7 @@ class TrafficRecorder:
             _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
         s0, s1 = f0.s[i0], f1.s[i1]
         if self.path.periodic:
-            s1 = s0 + np.mod(s1 - s0 + 0.5 * self.path.length, self.path.length) - 0.5 * self.path.length
+            s1 = s0 + ring_advance(s0, s1, self.path.length)
             # a crossing of s = 0 (the bridge start) or of s = -L (its image one lap earlier)
             crossed = ((s0 < 0.0) & (s1 >= 0.0)) | ((s0 < self.path.length) & (s1 >= self.path.length))
         else:

@@ -116,6 +116,21 @@ def frame_of_state(state: dict[str, Any]) -> TrafficFrame | None:
                         classes=tuple(json.loads(state["classes"])))
 
 
+RING_ROUND_OFF: float = 1.0e-6
+"""Largest backward step [m] of a ring vehicle that is round-off (:func:`ring_advance`)."""
+
+
+def ring_advance(s0: np.ndarray, s1: np.ndarray, length: float) -> np.ndarray:
+    """Distance [m] each vehicle moved forward from ``s0`` to ``s1`` on a ring of ``length`` [m].
+
+    Vehicles on a ring only move forward, so a difference below ``-RING_ROUND_OFF`` is a pass of the seam (plus
+    ``length``); any forward step shorter than the ring is read right.  (The symmetric wrap to ``[-L/2, L/2)``
+    read a step of more than half the ring, a CA car's 30 m in one 1 s update on a 45 m ring, as a step back.)
+    """
+    ds = np.asarray(s1, float) - np.asarray(s0, float)
+    return np.where(ds < -RING_ROUND_OFF, ds + length, ds)
+
+
 def interval_speeds(f0: TrafficFrame | None, f1: TrafficFrame, path: RoadPath) -> np.ndarray:
     """(n1,) mean speed [m/s] of every vehicle of ``f1`` over the interval since ``f0``: the distance it moved
     (across the ring's seam on a periodic path) over the time between the frames; NaN for a vehicle that is not
@@ -125,9 +140,7 @@ def interval_speeds(f0: TrafficFrame | None, f1: TrafficFrame, path: RoadPath) -
     if f0 is None or not dt > 0.0 or not len(f1.ids):
         return out
     _, i0, i1 = np.intersect1d(f0.ids, f1.ids, assume_unique=True, return_indices=True)
-    ds = f1.s[i1] - f0.s[i0]
-    if path.periodic:
-        ds = np.mod(ds + 0.5 * path.length, path.length) - 0.5 * path.length
+    ds = ring_advance(f0.s[i0], f1.s[i1], path.length) if path.periodic else f1.s[i1] - f0.s[i0]
     out[i1] = ds / dt
     return out
 
