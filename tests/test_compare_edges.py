@@ -58,3 +58,22 @@ def test_the_ca_on_a_ring_shorter_than_two_updates_is_measured_forward(tmp_path)
     assert a["measured_mean_speed"] == pytest.approx(free, rel=0.05)
     k_v = a["measured_density"] * a["measured_mean_speed"] * 3.6
     assert a["measured_flow"] == pytest.approx(k_v, rel=0.05)
+
+
+@pytest.mark.parametrize("which", ["site", "listed"])
+def test_compare_traffic_of_a_site_or_listed_scenario_says_what_it_compares(tmp_path, caplog, which) -> None:
+    """``cosim compare-traffic scenarios/site.toml`` ran both rings at the default 33 veh/km/lane and composition
+    and said nothing of the site it left out; now a warning says what is compared and what is not used."""
+    from conftest import force_on_beam_text
+
+    if which == "site":
+        sc = load_scenario(ROOT / "scenarios" / "site.toml", ["run.warmup=20.0"])
+    else:
+        toml = tmp_path / "listed.toml"
+        toml.write_text(force_on_beam_text("listed", 5.0))
+        sc = load_scenario(toml, ["run.warmup=5.0"])
+    with caplog.at_level("WARNING", logger="cosim.pipeline.compare"):
+        compare_traffic(sc, tmp_path / "cmp", duration=5.0, progress=False)
+    msgs = [r.getMessage() for r in caplog.records if r.name == "cosim.pipeline.compare"]
+    assert len(msgs) == 1 and f"traffic.source = '{which}'" in msgs[0] and "are not used" in msgs[0], msgs
+    assert "traffic.density = 33 veh/km/lane" in msgs[0]

@@ -382,6 +382,12 @@ def compare_traffic(scenario: Scenario, out_dir: Path, densities: np.ndarray | N
     h5path = out_dir / "compare.h5"
     duration = float(duration or scenario.run.duration)
     density = float(scenario.traffic.density or 33.0)
+    if scenario.traffic.source in ("site", "listed"):  # their traffic is not a ring's: the two rings are compared
+        what = ("the site's counts, speeds and WIM records" if scenario.traffic.source == "site"
+                else "the [[traffic.vehicles]]")
+        log.warning("%s: traffic.source = %r: compare-traffic compares SUMO and the CA on the ring at traffic.density "
+                    "= %g veh/km/lane and traffic.composition = %s; %s are not used", scenario.source or "<scenario>",
+                    scenario.traffic.source, density, dict(scenario.traffic.composition), what)
     dens = np.asarray(densities, float) if densities is not None else np.zeros(0)
     check_sweep(scenario, dens, duration)
     writer = ResultsWriter(h5path, scenario.text, {"kind": "compare-traffic", "seed": scenario.run.seed,
