@@ -252,7 +252,8 @@ def test_site_keys_without_effect_are_warned_about_once(tmp_path, caplog, sets, 
         sets = [s for s in sets if not s.startswith("traffic.site.wim")]
     toml.write_text(text)
     with caplog.at_level("WARNING", logger="cosim.scenario.site"):
-        assert main(["validate", str(toml), "--set", "run.duration=60.0"] + [a for s in sets for a in ("--set", s)]) == 0
+        args = [a for s in sets for a in ("--set", s)]
+        assert main(["validate", str(toml), "--set", "run.duration=60.0", *args]) == 0
     msgs = [r.getMessage() for r in caplog.records if r.name == "cosim.scenario.site"]
     if said is None:
         assert not msgs, msgs

@@ -342,7 +342,8 @@ FATIGUE = Group("fatigue", "Matsui punching-shear fatigue per deck node (report 
     Attr("P0", "float", "N", "reference load of the equivalent cycles (report Eq. 17)"),
 ))
 TRAFFIC = Group("traffic", "The traffic at every traffic step after the warm-up.", kinds=BOTH, attrs=(
-    Attr("measured_mean_speed", "float", "m/s", "space-mean speed over the recorded steps (NaN: no vehicle on the path)"),
+    Attr("measured_mean_speed", "float", "m/s",
+         "space-mean speed over the recorded steps (NaN: no vehicle on the path)"),
     Attr("measured_density", "float", "veh/km/lane", "mean number of vehicles on the path per km and lane"),
     Attr("measured_flow", "float", "veh/h/lane", "crossings of the bridge start per hour and lane"),
     Attr("min_vehicles_on_path", "float", "-", "fewest vehicles on the path at a step"),

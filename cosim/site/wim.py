@@ -212,7 +212,8 @@ def finish(source: str, n_lanes: int, records: Sequence[WimRecord]) -> WimData:
         what = (f"the median shortest axle spacing is {shortest:.4g} m, closer than two tyres can be (tandem axles "
                 "are 1.0-1.5 m apart)" if shortest < MIN_MEDIAN_SPACING else
                 f"the median wheelbase is {wheelbase:.4g} m, not a road vehicle's (a truck's is 3-20 m)")
-        raise ConfigError(source, "axle_spacings", float(f"{shortest if shortest < MIN_MEDIAN_SPACING else wheelbase:.4g}"),
+        bad = shortest if shortest < MIN_MEDIAN_SPACING else wheelbase
+        raise ConfigError(source, "axle_spacings", float(f"{bad:.4g}"),
                           f"{what}: are the lengths in another unit? Say so with a '# units: length=ft' (or mm, cm) "
                           "line or axle_spacings[ft]")
     speed = _median([r.speed for r in records])

@@ -90,7 +90,8 @@ def check_warmup(scenario: Scenario, site=None, classes=None) -> None:
 
 def check_replay(scenario: Scenario) -> None:
     """For ``cosim validate``: with ``traffic.site.trucks = "replay"``, warn as the run does when the WIM records of
-    the run's window are clearly fewer than the heavy vehicles counted in it (:func:`cosim.site.demand.replay_shortfall`;
+    the run's window are clearly fewer than the heavy vehicles counted in it
+    (:func:`cosim.site.demand.replay_shortfall`;
     a WIM file of other hours ran the run without them)."""
     from cosim.site.demand import replay_shortfall
 

@@ -433,9 +433,9 @@ def _wheels(res: Results) -> str:
     rows = [[n, int(cols[0][i]), f"{cols[1][i]:.3f}", f"{cols[2][i]:.2f}", f"{100 * cols[3][i]:.2f}", int(cols[4][i])]
             for i, n in enumerate(names) if cols[0][i] > 0]
     if not rows:  # the table is filled when the run ends; a complete run with none had no vehicle
-        return "".join(out) + (_missing("dynamic wheel loads (/wheel_loads, written when the run ends)")
-                               if not res.complete else "<p>No vehicle was on the road in the recorded time: no dynamic wheel "
-                               "loads.</p>")
+        if not res.complete:
+            return "".join(out) + _missing("dynamic wheel loads (/wheel_loads, written when the run ends)")
+        return "".join(out) + "<p>No vehicle was on the road in the recorded time: no dynamic wheel loads.</p>"
     a = res.attrs
     out.append(_table(["class", "vehicles", "DLC (std F / G)", "peak F / G", "time in the air [%]", "lift-offs"], rows))
     tmin = a.get("tyre_force_min")
