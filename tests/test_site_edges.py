@@ -24,6 +24,12 @@ def last_minute(tmp_path_factory):
     interval wholly inside the window (the log records are kept)."""
     out = tmp_path_factory.mktemp("site_edges") / "last_minute.h5"
     sc = load_scenario(SITE, ['traffic.site.start="23:59"', "run.duration=60.0", "run.warmup=60.0"])
+    return _traffic_with_log(sc, out)
+
+
+def _traffic_with_log(sc, out) -> tuple:
+    """``cosim traffic`` of ``sc`` into ``out``: the results file and the messages of ``cosim.pipeline.site``'s
+    log (at INFO, whatever the logging set-up)."""
     records: list[logging.LogRecord] = []
     handler = logging.Handler()
     handler.emit = records.append  # type: ignore[method-assign]
@@ -41,19 +47,7 @@ def last_minute(tmp_path_factory):
 
 def _fit_line(sc, out) -> str:
     """The "site fit:" log line of ``cosim traffic`` of ``sc`` into ``out``."""
-    records: list[logging.LogRecord] = []
-    handler = logging.Handler()
-    handler.emit = records.append  # type: ignore[method-assign]
-    logger = logging.getLogger("cosim.pipeline.site")
-    level = logger.level
-    logger.addHandler(handler)
-    logger.setLevel(logging.INFO)
-    try:
-        run_traffic(sc, out, progress=False, figures=False)
-    finally:
-        logger.removeHandler(handler)
-        logger.setLevel(level)
-    return next(r.getMessage() for r in records if r.getMessage().startswith("site fit:"))
+    return next(m for m in _traffic_with_log(sc, out)[1] if m.startswith("site fit:"))
 
 
 def test_a_site_without_wim_records_is_not_said_to_have_no_heavy_vehicle(tmp_path) -> None:
