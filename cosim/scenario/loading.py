@@ -229,8 +229,9 @@ def check_density(sc: Scenario, warn: bool = True) -> None:
     n_lane = t.density * PER_KM * ring
     total = round(n_lane * t.lanes)  # the vehicles placed (SUMO and the CA alike)
     if total == 0:
+        lanes = f"{t.lanes} lane{'s' if t.lanes > 1 else ''}"
         raise ConfigError(sc.source, "traffic.density", t.density,
-                          f"{n_lane * t.lanes:.2f} vehicles on the {ring:.1f} m ring of {t.lanes} lanes round to none: "
+                          f"{n_lane * t.lanes:.2f} vehicles on the {ring:.1f} m ring of {lanes} round to none: "
                           f"one vehicle needs at least {0.5 / (PER_KM * ring * t.lanes):.2f} veh/km/lane")
     got = total / (PER_KM * ring * t.lanes)
     if warn and abs(got - t.density) > 0.1 * t.density:
@@ -258,8 +259,9 @@ def check_density(sc: Scenario, warn: bool = True) -> None:
     if need > ring - RING_SLACK * fullest:
         raise ConfigError(
             sc.source, "traffic.density", t.density,
-            f"{total} vehicles dealt to {t.lanes} lanes are {fullest} vehicles in the fullest lane; of "
-            f"{mean_len:.1f} m (length + min_gap) on average they need {need:.1f} m; the ring is {ring:.1f} m long",
+            f"{total} vehicles dealt to {t.lanes} lane{'s' if t.lanes > 1 else ''} are {fullest} vehicles in the "
+            f"fullest lane; of {mean_len:.1f} m (length + min_gap) on average they need {need:.1f} m; the ring is "
+            f"{ring:.1f} m long",
         )
 
 
