@@ -106,6 +106,11 @@ def test_override_errors_name_the_override() -> None:
     assert "--set" in err.source and err.key == "traffic.density" and "abc" in str(err)
     err = _err("", ["nonsense"])
     assert "nonsense" in str(err)
+    # one element of an array of tables ([[traffic.vehicles]]) cannot be reached by a dotted key
+    listed = '[traffic]\nsource = "listed"\n[[traffic.vehicles]]\nmodel = "car"\nspeed = 20.0\n'
+    err = _err(listed, ["traffic.vehicles.0.enter=5"])
+    assert err.key == "traffic.vehicles" and "is an array" in str(err) and "traffic.vehicles.0.enter=5" in str(err)
+    assert "--set 'traffic.vehicles=[" in str(err)
 
 
 def test_invalid_toml_and_missing_file(tmp_path) -> None:

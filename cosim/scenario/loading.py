@@ -45,6 +45,11 @@ def apply_overrides(data: dict[str, Any], overrides: list[str] | tuple[str, ...]
         node = out
         for i, p in enumerate(parts[:-1]):
             child = node.setdefault(p, {})
+            if isinstance(child, list):  # [[traffic.vehicles]]: an element of an array has no key of its own
+                key = ".".join(parts[: i + 1])
+                raise ConfigError(f"{source} (--set)", key, child,
+                                  f"is an array: --set cannot change one of its elements ({text!r}); set the whole "
+                                  f"array, e.g. --set '{key}=[{{ ... }}, {{ ... }}]', or edit the scenario file")
             if not isinstance(child, dict):
                 raise ConfigError(f"{source} (--set)", ".".join(parts[: i + 1]), child, "is not a table")
             node = child
